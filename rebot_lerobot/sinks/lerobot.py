@@ -1,0 +1,452 @@
+"""The one LeRobot v3 writer: atomic, resumable, shardable by episode.
+
+Every episode is first written as its own small LeRobot dataset (a *shard*) inside a staging folder
+next to the output, ``<out>.rebot-partial/shards/<order>/``, through lerobot's own
+``LeRobotDataset.create / add_frame / save_episode / finalize``. A shard counts as finished only
+once its marker ``rebot_shard.json`` exists, written after ``finalize``. :meth:`LeRobotSink.finalize`
+merges the finished shards in order with lerobot's ``aggregate_datasets`` (videos are concatenated
+by stream copy, not re-encoded), checks that the result loads, and only then moves it to ``<out>``.
+
+Consequences:
+    * An interrupted run never leaves anything at ``<out>``: at worst a staging folder, which
+      ``--resume`` continues from (finished shards are kept, a half-written one is redone) and
+      ``--overwrite`` discards.
+    * An existing dataset at ``<out>`` is replaced only after the new one is complete.
+    * Shards are independent, so worker processes (or Ray tasks) can write them in parallel and one
+      process finalizes.
+"""
+
+from __future__ import annotations
+
+import errno
+import json
+import logging
+import os
+import shutil
+import time
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from rebot_lerobot.episode import Episode
+from rebot_lerobot.errors import EpisodeError, PushError, SinkError
+
+logger = logging.getLogger(__name__)
+
+WriteMode = Literal["new", "overwrite", "resume"]
+STAGING_SUFFIX = ".rebot-partial"
+SHARD_MARKER = "rebot_shard.json"
+PROVENANCE_FILE = "meta/rebot_episodes.jsonl"
+"""Per-episode provenance of the final dataset, one JSON object per line, in episode order."""
+
+
+def staging_dir_for(out: Path) -> Path:
+    """The staging folder used while writing ``out``."""
+    return out.with_name(out.name + STAGING_SUFFIX)
+
+
+def is_lerobot_dataset(path: Path) -> bool:
+    """Whether ``path`` looks like a finished LeRobot dataset (has ``meta/info.json``)."""
+    return (path / "meta" / "info.json").is_file()
+
+
+@dataclass(frozen=True)
+class VideoSettings:
+    """Video encoding of camera features (passed to lerobot's encoder).
+
+    Attributes:
+        vcodec: FFmpeg codec name: ``"libsvtav1"`` (lerobot's default, AV1) or ``"h264"``.
+        crf: Constant rate factor; lower is better quality and larger files.
+        gop: Keyframe interval in frames (small values make random access cheap for training).
+    """
+
+    vcodec: str = "libsvtav1"
+    crf: int = 30
+    gop: int = 2
+
+    def encoder(self) -> object:
+        from lerobot.configs.video import RGBEncoderConfig
+
+        return RGBEncoderConfig(vcodec=self.vcodec, crf=self.crf, g=self.gop)
+
+
+@dataclass
+class DatasetSpec:
+    """The shape of a LeRobot dataset: what every episode written to it must match.
+
+    Attributes:
+        repo_id: ``"<user>/<name>"``; ``"local/<name>"`` for datasets that stay local.
+        fps: Frame rate in Hz (LeRobot stores an integer).
+        robot_type: Stored in ``meta/info.json``.
+        features: LeRobot feature dict (without the default index/timestamp features).
+    """
+
+    repo_id: str
+    fps: int
+    robot_type: str
+    features: dict[str, dict] = field(default_factory=dict)
+
+    @classmethod
+    def from_episode(cls, episode: Episode, repo_id: str) -> DatasetSpec:
+        """The spec of a dataset holding episodes shaped like ``episode``."""
+        if abs(episode.fps - round(episode.fps)) > 1e-6:
+            raise EpisodeError(episode.episode_id, "fps", f"LeRobot stores integer fps, got {episode.fps}")
+        features: dict[str, dict] = {}
+        for camera, frames in episode.cameras.items():
+            features[f"observation.images.{camera}"] = {
+                "dtype": "video",
+                "shape": (frames.height, frames.width, 3),
+                "names": ["height", "width", "channels"],
+            }
+        features["observation.state"] = _vector(episode.state_names)
+        features["action"] = _vector(episode.action_names)
+        features["observation.gripper"] = _vector(["closure"])
+        if episode.ee_pose is not None:
+            features["observation.ee_pose"] = _vector(["x", "y", "z", "roll", "pitch", "yaw"])
+        if episode.joint_positions is not None:
+            features["observation.joint_positions"] = _vector(
+                [f"joint_{i}" for i in range(1, episode.joint_positions.shape[1] + 1)]
+            )
+        return cls(repo_id=repo_id, fps=int(round(episode.fps)), robot_type=episode.robot_type, features=features)
+
+    def to_json(self) -> dict:
+        return {
+            "repo_id": self.repo_id,
+            "fps": self.fps,
+            "robot_type": self.robot_type,
+            "features": {k: {**v, "shape": list(v["shape"])} for k, v in self.features.items()},
+        }
+
+    def check_episode(self, episode: Episode) -> None:
+        """Raise :class:`EpisodeError` naming the field where ``episode`` does not fit this dataset."""
+        other = DatasetSpec.from_episode(episode, self.repo_id)
+        if other.fps != self.fps:
+            raise EpisodeError(episode.episode_id, "fps", f"{other.fps} Hz, the dataset is {self.fps} Hz")
+        if other.robot_type != self.robot_type:
+            raise EpisodeError(
+                episode.episode_id, "robot_type", f"{other.robot_type!r}, the dataset is {self.robot_type!r}"
+            )
+        for key in sorted(set(self.features) | set(other.features)):
+            mine, theirs = self.features.get(key), other.features.get(key)
+            if mine is None or theirs is None:
+                where = "is missing from this episode" if theirs is None else "is not in the dataset"
+                raise EpisodeError(episode.episode_id, key, f"feature {where}")
+            if tuple(mine["shape"]) != tuple(theirs["shape"]) or list(mine["names"]) != list(theirs["names"]):
+                raise EpisodeError(
+                    episode.episode_id, key, f"shape {tuple(theirs['shape'])}, the dataset has {tuple(mine['shape'])}"
+                )
+
+
+def _vector(names: list[str] | tuple[str, ...] | object) -> dict:
+    names = list(names)  # type: ignore[call-overload]
+    return {"dtype": "float32", "shape": (len(names),), "names": names}
+
+
+def episode_frames(episode: Episode, spec: DatasetSpec) -> Iterator[dict]:
+    """The frame dicts ``add_frame`` takes for ``episode``, decoding each camera once, in order."""
+    camera_iters = {camera: iter(frames) for camera, frames in episode.cameras.items()}
+    optional = {
+        "observation.ee_pose": episode.ee_pose,
+        "observation.joint_positions": episode.joint_positions,
+    }
+    for t in range(episode.length):
+        frame: dict[str, object] = {
+            "observation.state": episode.state[t],
+            "action": episode.action[t],
+            "observation.gripper": episode.gripper[t : t + 1].astype(np.float32),
+            "task": episode.instruction,
+        }
+        for key, array in optional.items():
+            if key in spec.features and array is not None:
+                frame[key] = array[t]
+        for camera, iterator in camera_iters.items():
+            try:
+                frame[f"observation.images.{camera}"] = next(iterator)
+            except StopIteration as exc:
+                raise EpisodeError(episode.episode_id, f"observation.images.{camera}", f"ended at frame {t}") from exc
+        yield frame
+
+
+def _write_json_atomic(path: Path, data: object) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2, default=_json_default))
+    os.replace(tmp, path)
+
+
+def _json_default(value: object) -> object:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def _disk_full_message(path: Path, what: str) -> str:
+    return (
+        f"no space left on the device while {what} ({path}). Finished episodes are kept in "
+        f"{path}; free some space and run again with --resume."
+    )
+
+
+class LeRobotSink:
+    """Writes episodes into a LeRobot v3 dataset at ``out``, atomically and resumably.
+
+    Args:
+        out: Final dataset folder.
+        repo_id: Dataset repo id stored in the metadata (``"local/<name>"`` if it stays local).
+        mode: ``"new"`` refuses an existing ``out`` or staging folder; ``"overwrite"`` discards a
+            staging folder and replaces ``out`` once the new dataset is complete; ``"resume"``
+            continues a staging folder, keeping its finished episodes.
+        video: Video encoding settings.
+
+    Raises:
+        SinkError: ``out`` or a staging folder exists and ``mode`` does not say what to do with it,
+            or ``out`` exists but is not a LeRobot dataset (never deleted without ``overwrite``).
+    """
+
+    def __init__(
+        self,
+        out: str | Path,
+        repo_id: str | None = None,
+        mode: WriteMode = "new",
+        video: VideoSettings | None = None,
+    ) -> None:
+        self.out = Path(out).expanduser().absolute()
+        self.repo_id = repo_id or f"local/{self.out.name}"
+        self.mode = mode
+        self.video = video or VideoSettings()
+        self.staging = staging_dir_for(self.out)
+        self.shards_dir = self.staging / "shards"
+        self.spec: DatasetSpec | None = None
+        self.already_complete = False
+        if mode not in ("new", "overwrite", "resume"):
+            raise SinkError(f"unknown write mode {mode!r}")
+        if "/" not in self.repo_id:
+            raise SinkError(f"repo id must look like 'user/name', got {self.repo_id!r}")
+        self._prepare()
+
+    def _prepare(self) -> None:
+        out_exists, staging_exists = self.out.exists(), self.staging.exists()
+        if self.mode == "new":
+            if out_exists:
+                raise SinkError(f"{self.out} already exists; pass --overwrite to replace it or --resume to continue it")
+            if staging_exists:
+                raise SinkError(
+                    f"an interrupted run left {self.staging}; pass --resume to continue it or --overwrite to start over"
+                )
+        elif self.mode == "overwrite":
+            if out_exists and not is_lerobot_dataset(self.out) and any(self.out.iterdir()):
+                raise SinkError(f"{self.out} exists and is not a LeRobot dataset; refusing to replace it")
+            if staging_exists:
+                shutil.rmtree(self.staging)
+        else:  # resume
+            if out_exists and not staging_exists:
+                if not is_lerobot_dataset(self.out):
+                    raise SinkError(f"{self.out} exists and is not a LeRobot dataset; nothing to resume")
+                self.already_complete = True
+                return
+            if staging_exists:
+                manifest = self.staging / "manifest.json"
+                if manifest.is_file():
+                    data = json.loads(manifest.read_text())
+                    self.spec = DatasetSpec(data["repo_id"], data["fps"], data["robot_type"], data["features"])
+                    if self.spec.repo_id != self.repo_id:
+                        raise SinkError(
+                            f"{self.staging} was started for repo id {self.spec.repo_id!r}, not {self.repo_id!r}"
+                        )
+        try:
+            self.shards_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise SinkError(f"cannot create staging folder {self.staging}: {exc}") from exc
+
+    # -- shards ---------------------------------------------------------------------------------
+
+    def shard_dir(self, order: int) -> Path:
+        return self.shards_dir / f"{order:08d}"
+
+    def is_finished(self, order: int) -> bool:
+        """Whether the episode at position ``order`` was already written (by this or an earlier run)."""
+        return self.already_complete or (self.shard_dir(order) / SHARD_MARKER).is_file()
+
+    def finished_orders(self) -> list[int]:
+        if not self.shards_dir.is_dir():
+            return []
+        return sorted(int(p.name) for p in self.shards_dir.iterdir() if (p / SHARD_MARKER).is_file())
+
+    def _ensure_spec(self, episode: Episode) -> DatasetSpec:
+        if self.spec is None:
+            self.spec = DatasetSpec.from_episode(episode, self.repo_id)
+            _write_json_atomic(self.staging / "manifest.json", self.spec.to_json())
+        else:
+            self.spec.check_episode(episode)
+        return self.spec
+
+    def write(self, episode: Episode, order: int, metadata: Mapping[str, object] | None = None) -> int:
+        """Write ``episode`` as the episode at position ``order`` of the dataset.
+
+        Args:
+            episode: The episode; its frames are decoded here, once.
+            order: Position of the episode in the final dataset (unique per episode).
+            metadata: Extra JSON-serialisable provenance stored in ``meta/rebot_episodes.jsonl``.
+
+        Returns:
+            Number of frames written.
+
+        Raises:
+            EpisodeError: The episode does not fit the dataset or its frames cannot be decoded; no
+                trace of it is left, and earlier episodes are untouched.
+            SinkError: The disk is full or the folder is not writable.
+        """
+        from lerobot.datasets import LeRobotDataset
+
+        if self.already_complete:
+            raise SinkError(f"{self.out} is already complete")
+        spec = self._ensure_spec(episode)
+        shard = self.shard_dir(order)
+        if shard.exists():
+            shutil.rmtree(shard)  # a half-written shard from an interrupted run
+        try:
+            dataset = LeRobotDataset.create(
+                repo_id=spec.repo_id,
+                fps=spec.fps,
+                features={k: {**v, "shape": tuple(v["shape"])} for k, v in spec.features.items()},
+                root=shard,
+                robot_type=spec.robot_type,
+                use_videos=True,
+                rgb_encoder=self.video.encoder(),
+            )
+            try:
+                count = 0
+                for frame in episode_frames(episode, spec):
+                    dataset.add_frame(frame)
+                    count += 1
+                dataset.save_episode()
+            finally:
+                dataset.finalize()
+            record = {
+                "order": order,
+                "episode_id": episode.episode_id,
+                "num_frames": count,
+                "task": episode.instruction,
+                "source": episode.provenance.source,
+                "source_episode_index": episode.provenance.episode_index,
+                "source_format": episode.provenance.source_format,
+                "source_extra": dict(episode.provenance.extra),
+                "warnings": list(episode.warnings),
+                **dict(metadata or {}),
+            }
+            _write_json_atomic(shard / SHARD_MARKER, record)
+        except OSError as exc:
+            shutil.rmtree(shard, ignore_errors=True)
+            if exc.errno == errno.ENOSPC:
+                raise SinkError(_disk_full_message(self.staging, f"writing episode {episode.episode_id!r}")) from exc
+            raise SinkError(f"cannot write episode {episode.episode_id!r} to {shard}: {exc}") from exc
+        except BaseException:
+            shutil.rmtree(shard, ignore_errors=True)
+            raise
+        return count
+
+    # -- finalize -------------------------------------------------------------------------------
+
+    def finalize(self) -> Path:
+        """Merge the finished shards into ``out`` and remove the staging folder.
+
+        Returns:
+            ``out``.
+
+        Raises:
+            SinkError: No episode was written, or the merged dataset does not load.
+        """
+        from lerobot.datasets import LeRobotDataset
+        from lerobot.datasets.aggregate import aggregate_datasets
+
+        if self.already_complete:
+            return self.out
+        orders = self.finished_orders()
+        if not orders:
+            raise SinkError(f"no episode was written; nothing to finalize (staging folder {self.staging} kept)")
+        assembling = self.staging / "assembled"
+        if assembling.exists():
+            shutil.rmtree(assembling)
+        shards = [self.shard_dir(order) for order in orders]
+        started = time.perf_counter()
+        try:
+            aggregate_datasets(
+                repo_ids=[self.repo_id] * len(shards), aggr_repo_id=self.repo_id, roots=shards, aggr_root=assembling
+            )
+            records = [json.loads((shard / SHARD_MARKER).read_text()) for shard in shards]
+            with (assembling / PROVENANCE_FILE).open("w") as stream:
+                for index, record in enumerate(records):
+                    stream.write(json.dumps({"episode_index": index, **record}, default=_json_default) + "\n")
+        except OSError as exc:
+            shutil.rmtree(assembling, ignore_errors=True)
+            if exc.errno == errno.ENOSPC:
+                raise SinkError(_disk_full_message(self.staging, "merging episodes")) from exc
+            raise SinkError(f"cannot merge episodes into {assembling}: {exc}") from exc
+        try:
+            check = LeRobotDataset(self.repo_id, root=assembling)
+            if check.meta.total_episodes != len(shards):
+                raise SinkError(f"merged dataset holds {check.meta.total_episodes} episodes, expected {len(shards)}")
+        except SinkError:
+            raise
+        except Exception as exc:  # lerobot raises many kinds; any of them means "not valid"
+            raise SinkError(f"merged dataset in {assembling} does not load: {exc}") from exc
+        logger.info("merged %d episodes in %.1f s", len(shards), time.perf_counter() - started)
+        self._move_into_place(assembling)
+        shutil.rmtree(self.staging, ignore_errors=True)
+        return self.out
+
+    def _move_into_place(self, assembled: Path) -> None:
+        old = self.out.with_name(self.out.name + ".rebot-old")
+        if old.exists():
+            shutil.rmtree(old)
+        if self.out.exists():
+            os.replace(self.out, old)
+        self.out.parent.mkdir(parents=True, exist_ok=True)
+        shutil.move(str(assembled), str(self.out))
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def read_provenance(root: str | Path) -> list[dict]:
+    """The per-episode provenance records of a dataset written by :class:`LeRobotSink`."""
+    path = Path(root) / PROVENANCE_FILE
+    if not path.is_file():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def push_dataset(root: str | Path, repo_id: str, private: bool = False) -> str:
+    """Upload a finished local dataset to the Hugging Face Hub through lerobot's ``push_to_hub``.
+
+    Args:
+        root: Local dataset folder.
+        repo_id: Target ``"<user>/<name>"`` on the Hub.
+        private: Create the repository as private.
+
+    Returns:
+        The dataset's Hub URL.
+
+    Raises:
+        PushError: Offline (``HF_HUB_OFFLINE=1``), not logged in, or the upload failed. The local
+            dataset is left untouched.
+    """
+    from huggingface_hub import constants
+    from lerobot.datasets import LeRobotDataset
+
+    root = Path(root)
+    keep = f"The local dataset is kept at {root}; upload it later with `hf upload {repo_id} {root} --repo-type dataset`"
+    if constants.HF_HUB_OFFLINE:
+        raise PushError(f"cannot push to the Hub: HF_HUB_OFFLINE is set. {keep} when online.")
+    if repo_id.startswith("local/"):
+        raise PushError(f"repo id {repo_id!r} is local-only; pass --repo-id <user>/<name>. {keep}.")
+    try:
+        dataset = LeRobotDataset(repo_id, root=root)
+        dataset.push_to_hub(private=private)
+    except Exception as exc:  # network, auth, quota: all reported the same way
+        raise PushError(f"push to {repo_id!r} failed: {exc}. {keep} to retry.") from exc
+    return f"https://huggingface.co/datasets/{repo_id}"

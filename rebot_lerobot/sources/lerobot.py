@@ -1,0 +1,246 @@
+"""Episodes from a LeRobot v3 dataset: a local folder or a Hub repo id, through lerobot's own loader.
+
+Numeric columns come from the dataset's parquet files (memory-mapped by ``datasets``); camera frames
+are decoded lazily from the dataset's mp4 files with lerobot's ``decode_video_frames``, a chunk at a
+time, so an episode never sits in memory whole.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from rebot_lerobot.episode import ROBOT_TYPES, Episode, Provenance
+from rebot_lerobot.errors import EpisodeError, SourceError
+from rebot_lerobot.frames import CallableFrames, Frames
+from rebot_lerobot.sources.base import EpisodeSource
+
+ROBOT_TYPE_ALIASES: dict[str, str] = {
+    "widowx": "widowx_250s",
+    "widowx_250": "widowx_250s",
+    "wx250s": "widowx_250s",
+    "panda": "franka_panda_robotiq_2f85",
+    "franka": "franka_panda_robotiq_2f85",
+    "franka_panda": "franka_panda_robotiq_2f85",
+    "droid": "franka_panda_robotiq_2f85",
+}
+"""``robot_type`` strings seen in public LeRobot datasets, mapped to this project's robot types."""
+
+_INDEXED_KEY = re.compile(r"^(?P<key>[^\[\]]+)\[(?P<index>-?\d+)\]$")
+
+
+@dataclass
+class LeRobotKeyMap:
+    """Which dataset features play which role in an :class:`Episode`.
+
+    Every field left ``None`` is filled from the dataset's features (see :meth:`resolve`).
+    A feature may be indexed, ``"observation.state[6]"``, to take one column of a vector.
+
+    Attributes:
+        cameras: Video feature keys; default: every ``observation.images.*`` video feature.
+        state: State vector key.
+        action: Action vector key.
+        gripper: Gripper feature; default ``observation.gripper`` (written by this project), else the
+            last column of the state when its name mentions "gripper".
+        gripper_open: Raw value meaning fully open (normalised to 0).
+        gripper_closed: Raw value meaning fully closed (normalised to 1).
+        ee_pose: End-effector pose feature ``[6]`` (xyz + rpy); default ``observation.ee_pose``.
+        joint_positions: Arm joint positions feature; default ``observation.joint_positions``.
+        robot_type: Overrides the dataset's ``robot_type``.
+    """
+
+    cameras: list[str] | None = None
+    state: str = "observation.state"
+    action: str = "action"
+    gripper: str | None = None
+    gripper_open: float = 0.0
+    gripper_closed: float = 1.0
+    ee_pose: str | None = None
+    joint_positions: str | None = None
+    robot_type: str | None = None
+
+    def resolve(self, features: dict[str, dict], dataset: str) -> LeRobotKeyMap:
+        """A copy with defaults filled in from ``features``; raises SourceError on unknown keys."""
+        resolved = LeRobotKeyMap(**{**self.__dict__})
+        if resolved.cameras is None:
+            resolved.cameras = [k for k, v in features.items() if k.startswith("observation.images.")]
+            resolved.cameras = [k for k in resolved.cameras if features[k]["dtype"] in ("video", "image")]
+        if resolved.gripper is None:
+            if "observation.gripper" in features:
+                resolved.gripper = "observation.gripper[0]"
+            else:
+                names = features.get(resolved.state, {}).get("names") or []
+                names = names if isinstance(names, list) else []
+                if names and "gripper" in str(names[-1]).lower():
+                    resolved.gripper = f"{resolved.state}[-1]"
+        if resolved.ee_pose is None and "observation.ee_pose" in features:
+            resolved.ee_pose = "observation.ee_pose"
+        if resolved.joint_positions is None and "observation.joint_positions" in features:
+            resolved.joint_positions = "observation.joint_positions"
+        if not resolved.cameras:
+            raise SourceError(f"{dataset}: no camera features (observation.images.*); set the key map's cameras")
+        if resolved.gripper is None:
+            raise SourceError(
+                f"{dataset}: cannot tell which feature is the gripper; pass gripper='<key>[<column>]' "
+                "with gripper_open/gripper_closed values"
+            )
+        for role, key in (
+            ("state", resolved.state),
+            ("action", resolved.action),
+            ("gripper", resolved.gripper),
+            ("ee_pose", resolved.ee_pose),
+            ("joint_positions", resolved.joint_positions),
+            *(("camera", c) for c in resolved.cameras),
+        ):
+            if key is not None and _split_key(key)[0] not in features:
+                raise SourceError(f"{dataset}: {role} feature {key!r} not in the dataset (has {sorted(features)})")
+        if resolved.gripper_open == resolved.gripper_closed:
+            raise SourceError("gripper_open and gripper_closed must differ")
+        return resolved
+
+
+def _split_key(key: str) -> tuple[str, int | None]:
+    match = _INDEXED_KEY.match(key)
+    return (match["key"], int(match["index"])) if match else (key, None)
+
+
+def normalise_robot_type(robot_type: str | None) -> str | None:
+    if robot_type is None:
+        return None
+    lowered = robot_type.strip().lower()
+    return lowered if lowered in ROBOT_TYPES else ROBOT_TYPE_ALIASES.get(lowered, robot_type)
+
+
+class LeRobotSource(EpisodeSource):
+    """Episodes of a LeRobot v3 dataset.
+
+    Args:
+        source: A local dataset folder (holding ``meta/info.json``) or a Hub repo id ``user/name``
+            (downloaded through lerobot into its cache; needs the network).
+        episodes: Episode indices to select; ``None`` selects all.
+        key_map: Feature roles; defaults suit datasets written by this project and most others.
+        repo_id: Repo id to use for a local folder (default ``local/<folder name>``).
+
+    Raises:
+        SourceError: The folder or repo cannot be loaded, or the key map does not fit it.
+    """
+
+    source_format = "lerobot"
+
+    def __init__(
+        self,
+        source: str | Path,
+        episodes: Sequence[int] | None = None,
+        key_map: LeRobotKeyMap | None = None,
+        repo_id: str | None = None,
+    ) -> None:
+        super().__init__(episodes)
+        from lerobot.datasets import LeRobotDataset
+
+        self._source = str(source)
+        path = Path(source).expanduser()
+        try:
+            if path.exists():
+                if not (path / "meta" / "info.json").is_file():
+                    raise SourceError(f"{path} is not a LeRobot dataset (no meta/info.json)")
+                self.dataset = LeRobotDataset(repo_id or f"local/{path.name}", root=path)
+            elif re.fullmatch(r"[\w.-]+/[\w.-]+", str(source)) and not str(source).startswith((".", "/")):
+                self.dataset = LeRobotDataset(str(source))
+            else:
+                raise SourceError(f"dataset not found: {source} is neither a folder nor a Hub repo id")
+        except SourceError:
+            raise
+        except Exception as exc:  # lerobot/hub raise many kinds (offline, 404, corrupt parquet)
+            raise SourceError(f"cannot load LeRobot dataset {source}: {type(exc).__name__}: {exc}") from exc
+        self.meta = self.dataset.meta
+        self.key_map = (key_map or LeRobotKeyMap()).resolve(self.meta.features, self._source)
+        self.robot_type = normalise_robot_type(self.key_map.robot_type or self.meta.robot_type) or "unknown"
+        self._table = self.dataset.hf_dataset.with_format("numpy")
+
+    @property
+    def name(self) -> str:
+        return self._source
+
+    def num_episodes(self) -> int:
+        return int(self.meta.total_episodes)
+
+    def _column(self, key: str, start: int, stop: int, episode_id: str) -> np.ndarray:
+        base, column = _split_key(key)
+        values = np.asarray(self._table[start:stop][base], dtype=np.float64)
+        if values.ndim == 1:
+            values = values[:, None]
+        if column is not None:
+            if not -values.shape[1] <= column < values.shape[1]:
+                raise EpisodeError(episode_id, key, f"column {column} out of range for width {values.shape[1]}")
+            values = values[:, column : column + 1] if column != -1 else values[:, -1:]
+        return values
+
+    def _camera(self, episode_index: int, key: str, timestamps: np.ndarray, episode_id: str) -> Frames:
+        from lerobot.datasets.video_utils import decode_video_frames
+
+        record = self.meta.episodes[episode_index]
+        video_path = Path(self.meta.root) / self.meta.get_video_file_path(episode_index, key)
+        offset = float(record[f"videos/{key}/from_timestamp"])
+        height, width = (int(v) for v in self.meta.features[key]["shape"][:2])
+        tolerance = self.dataset.tolerance_s
+
+        def get_many(start: int, stop: int) -> np.ndarray:
+            try:
+                frames = decode_video_frames(
+                    video_path, [offset + float(t) for t in timestamps[start:stop]], tolerance, return_uint8=True
+                )
+            except Exception as exc:  # decoder errors come in many types
+                raise EpisodeError(episode_id, key, f"cannot decode {video_path}: {exc}") from exc
+            return frames.permute(0, 2, 3, 1).numpy()
+
+        return CallableFrames(
+            lambda index: get_many(index, index + 1)[0], len(timestamps), height, width, get_many, chunk=16
+        )
+
+    def load(self, index: int) -> Episode:
+        record = self.meta.episodes[index]
+        start, stop = int(record["dataset_from_index"]), int(record["dataset_to_index"])
+        episode_id = f"{Path(self._source).name}/episode_{index}"
+        keys = self.key_map
+        action = self._column(keys.action, start, stop, episode_id)
+        state = self._column(keys.state, start, stop, episode_id)
+        raw_gripper = self._column(keys.gripper, start, stop, episode_id)[:, 0]  # type: ignore[arg-type]
+        gripper = (raw_gripper - keys.gripper_open) / (keys.gripper_closed - keys.gripper_open)
+        timestamps = np.asarray(self._table[start:stop]["timestamp"], dtype=np.float64)
+        task_indices = np.asarray(self._table[start:stop]["task_index"])
+        instruction = str(self.meta.tasks.index[int(task_indices[0])]) if len(task_indices) else ""
+        cameras = {
+            key.removeprefix("observation.images."): self._camera(index, key, timestamps, episode_id)
+            for key in keys.cameras or []
+        }
+        names = self.meta.features
+        return Episode(
+            episode_id=episode_id,
+            cameras=cameras,
+            action=action,
+            state=state,
+            gripper=gripper,
+            instruction=instruction,
+            fps=float(self.meta.fps),
+            robot_type=self.robot_type,
+            provenance=Provenance(self.name, index, self.source_format, {"repo_id": self.meta.repo_id}),
+            action_names=_names(names.get(keys.action, {}), action.shape[1]),
+            state_names=_names(names.get(keys.state, {}), state.shape[1]),
+            ee_pose=self._column(keys.ee_pose, start, stop, episode_id) if keys.ee_pose else None,
+            joint_positions=(
+                self._column(keys.joint_positions, start, stop, episode_id) if keys.joint_positions else None
+            ),
+        )
+
+
+def _names(feature: dict, width: int) -> list[str]:
+    names = feature.get("names")
+    if isinstance(names, dict):  # older datasets nest names, e.g. {"motors": [...]}
+        names = next(iter(names.values()), None)
+    if isinstance(names, list) and len(names) == width:
+        return [str(n) for n in names]
+    return []

@@ -1,0 +1,146 @@
+"""Pinhole camera calibration, the ``camera.json`` format, presets and projection.
+
+Conventions:
+    * ``K`` is the 3x3 intrinsic matrix in pixels for an image of ``width`` x ``height``.
+    * ``T_world_from_camera`` is a 4x4 rigid transform whose camera axes are OpenCV's: x right,
+      y down, z forward. The world frame is the robot base frame the dataset's poses are given in.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from rebot_lerobot.errors import RebotError
+
+
+class CameraError(RebotError, ValueError):
+    """A camera calibration is malformed."""
+
+
+def quat_wxyz_to_matrix(q_wxyz: np.ndarray) -> np.ndarray:
+    """Rotation matrix (3x3) of a unit quaternion given as (w, x, y, z)."""
+    w, x, y, z = np.asarray(q_wxyz, dtype=np.float64) / np.linalg.norm(q_wxyz)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+# Columns are the OpenCV camera axes (x right, y down, z forward) written in SAPIEN's camera axes
+# (x forward, y left, z up): x_cv = -y_sapien, y_cv = -z_sapien, z_cv = x_sapien.
+_SAPIEN_FROM_OPENCV = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+
+
+@dataclass
+class CameraCalibration:
+    """Intrinsics and extrinsics of one pinhole camera.
+
+    Attributes:
+        width: Image width in pixels.
+        height: Image height in pixels.
+        K: ``(3, 3)`` intrinsic matrix in pixels.
+        T_world_from_camera: ``(4, 4)`` camera pose in the world (robot base) frame, OpenCV axes.
+        extra: Additional fields kept on save (fit quality, end-effector offset, time offset, ...).
+    """
+
+    width: int
+    height: int
+    K: np.ndarray
+    T_world_from_camera: np.ndarray
+    extra: dict[str, object] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.K = np.asarray(self.K, dtype=np.float64)
+        self.T_world_from_camera = np.asarray(self.T_world_from_camera, dtype=np.float64)
+        if self.K.shape != (3, 3) or not np.isfinite(self.K).all() or self.K[0, 0] <= 0 or self.K[1, 1] <= 0:
+            raise CameraError(f"K must be a finite 3x3 matrix with positive focal lengths, got {self.K.tolist()}")
+        if self.T_world_from_camera.shape != (4, 4) or not np.isfinite(self.T_world_from_camera).all():
+            raise CameraError("T_world_from_camera must be a finite 4x4 matrix")
+        rotation = self.T_world_from_camera[:3, :3]
+        if not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-4) or np.linalg.det(rotation) < 0:
+            raise CameraError("T_world_from_camera's rotation is not a proper rotation matrix")
+        if int(self.width) <= 0 or int(self.height) <= 0:
+            raise CameraError(f"image size must be positive, got {self.width}x{self.height}")
+        self.width, self.height = int(self.width), int(self.height)
+
+    @property
+    def fovy_degrees(self) -> float:
+        """Vertical field of view in degrees (what a MuJoCo camera takes)."""
+        return float(np.degrees(2.0 * np.arctan(0.5 * self.height / self.K[1, 1])))
+
+    def project(self, points_world: np.ndarray) -> np.ndarray:
+        """Project world points ``(N, 3)`` in metres to pixels ``(N, 2)``; points behind give NaN."""
+        points = np.atleast_2d(np.asarray(points_world, dtype=np.float64))
+        T_camera_from_world = np.linalg.inv(self.T_world_from_camera)
+        camera = points @ T_camera_from_world[:3, :3].T + T_camera_from_world[:3, 3]
+        pixels = camera @ self.K.T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uv = pixels[:, :2] / pixels[:, 2:3]
+        uv[camera[:, 2] <= 0] = np.nan
+        return uv
+
+    def scaled(self, width: int, height: int) -> CameraCalibration:
+        """The same camera for an image resized to ``width`` x ``height``."""
+        scale = np.diag([width / self.width, height / self.height, 1.0])
+        return CameraCalibration(width, height, scale @ self.K, self.T_world_from_camera.copy(), dict(self.extra))
+
+    def to_json(self) -> dict[str, object]:
+        return {
+            "width": self.width,
+            "height": self.height,
+            "K": self.K.tolist(),
+            "T_world_from_camera": self.T_world_from_camera.tolist(),
+            **self.extra,
+        }
+
+    @classmethod
+    def from_json(cls, data: dict[str, object]) -> CameraCalibration:
+        missing = [key for key in ("width", "height", "K", "T_world_from_camera") if key not in data]
+        if missing:
+            raise CameraError(f"camera calibration lacks {', '.join(missing)}")
+        extra = {k: v for k, v in data.items() if k not in ("width", "height", "K", "T_world_from_camera")}
+        return cls(data["width"], data["height"], data["K"], data["T_world_from_camera"], extra)  # type: ignore[arg-type]
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps(self.to_json(), indent=2))
+
+    @classmethod
+    def load(cls, path: str | Path) -> CameraCalibration:
+        path = Path(path)
+        try:
+            data = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise CameraError(f"cannot read camera file {path}: {exc}") from exc
+        return cls.from_json(data)
+
+    @classmethod
+    def from_sapien_pose(
+        cls, position: np.ndarray, q_wxyz: np.ndarray, K: np.ndarray, width: int, height: int
+    ) -> CameraCalibration:
+        """Build from a camera pose in SAPIEN's camera axes (x forward, y left, z up)."""
+        T = np.eye(4)
+        T[:3, :3] = quat_wxyz_to_matrix(q_wxyz) @ _SAPIEN_FROM_OPENCV
+        T[:3, 3] = position
+        return cls(width, height, K, T)
+
+
+def simplerenv_bridge_camera(params_path: str | Path) -> CameraCalibration:
+    """SimplerEnv's Bridge third-person camera (Logitech C920, 640x480) relative to the WidowX base.
+
+    Args:
+        params_path: ``bridge_camera_params.json`` as shipped in ``../shared/data/simplerenv``.
+    """
+    data = json.loads(Path(params_path).read_text())
+    setup = data["WidowXBridgeDatasetCameraSetupConfig"]
+    camera = CameraCalibration.from_sapien_pose(
+        np.array(setup["p"]), np.array(setup["q_wxyz"]), np.array(data["intrinsic_K_640x480"]), 640, 480
+    )
+    camera.extra["preset"] = "simplerenv_bridge"
+    return camera
