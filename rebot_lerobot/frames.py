@@ -132,12 +132,10 @@ class VideoFileFrames(_Labelled):
             raise self._error(f"cannot decode video {self.path}: {exc}") from exc
 
     def __iter__(self) -> Iterator[np.ndarray]:
-        count = 0
-        for frame in self._decode_from_start():
+        for count, frame in enumerate(self._decode_from_start()):
             if count >= self._length:
                 break
             yield frame
-            count += 1
 
     def __getitem__(self, index: int) -> np.ndarray:
         index = self._check_index(index, self._length)

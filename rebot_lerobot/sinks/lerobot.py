@@ -110,7 +110,7 @@ class DatasetSpec:
             features["observation.joint_positions"] = _vector(
                 [f"joint_{i}" for i in range(1, episode.joint_positions.shape[1] + 1)]
             )
-        return cls(repo_id=repo_id, fps=int(round(episode.fps)), robot_type=episode.robot_type, features=features)
+        return cls(repo_id=repo_id, fps=round(episode.fps), robot_type=episode.robot_type, features=features)
 
     def to_json(self) -> dict:
         return {
@@ -203,6 +203,9 @@ class LeRobotSink:
             staging folder and replaces ``out`` once the new dataset is complete; ``"resume"``
             continues a staging folder, keeping its finished episodes.
         video: Video encoding settings.
+        run_info: What produced the episodes (source, selection, options). Stored in the staging
+            folder; ``resume`` refuses a staging folder started with different ``run_info``, since
+            mixing the episodes of two runs would give a dataset neither run asked for.
 
     Raises:
         SinkError: ``out`` or a staging folder exists and ``mode`` does not say what to do with it,
@@ -215,11 +218,13 @@ class LeRobotSink:
         repo_id: str | None = None,
         mode: WriteMode = "new",
         video: VideoSettings | None = None,
+        run_info: Mapping[str, object] | None = None,
     ) -> None:
         self.out = Path(out).expanduser().absolute()
         self.repo_id = repo_id or f"local/{self.out.name}"
         self.mode = mode
         self.video = video or VideoSettings()
+        self.run_info = json.loads(json.dumps(dict(run_info or {}), default=_json_default))
         self.staging = staging_dir_for(self.out)
         self.shards_dir = self.staging / "shards"
         self.spec: DatasetSpec | None = None
@@ -259,6 +264,11 @@ class LeRobotSink:
                         raise SinkError(
                             f"{self.staging} was started for repo id {self.spec.repo_id!r}, not {self.repo_id!r}"
                         )
+                    if self.run_info and data.get("run", {}) != self.run_info:
+                        raise SinkError(
+                            f"{self.staging} was started by a different run ({data.get('run')}); "
+                            f"this run is {self.run_info}. Use --overwrite to start over."
+                        )
         try:
             self.shards_dir.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -281,7 +291,7 @@ class LeRobotSink:
     def _ensure_spec(self, episode: Episode) -> DatasetSpec:
         if self.spec is None:
             self.spec = DatasetSpec.from_episode(episode, self.repo_id)
-            _write_json_atomic(self.staging / "manifest.json", self.spec.to_json())
+            _write_json_atomic(self.staging / "manifest.json", {**self.spec.to_json(), "run": self.run_info})
         else:
             self.spec.check_episode(episode)
         return self.spec

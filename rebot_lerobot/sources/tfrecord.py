@@ -152,7 +152,8 @@ class TFRecordReader:
                     length, length_crc = _HEADER.unpack(header)
                     if masked_crc32c(header[:8]) != length_crc:
                         raise self._error(
-                            record, f"corrupt record header at byte {offset}: length CRC mismatch (not a TFRecord file?)"
+                            record,
+                            f"corrupt record header at byte {offset}: length CRC mismatch (not a TFRecord file?)",
                         )
                     end = offset + _HEADER.size + length + _FOOTER.size
                     if end > size:

@@ -1,0 +1,211 @@
+"""Convert real robot episodes (RLDS, the json+mp4 samples, or LeRobot) into a LeRobot v3 dataset.
+
+Usage::
+
+    python -m rebot_lerobot.convert samples ../shared/data/bridge_v2 --preset bridge --out /tmp/b
+    python -m rebot_lerobot.convert rlds ../shared/data/bridge_rlds_debug/bridge_dataset/1.0.0 --out /tmp/r
+    python -m rebot_lerobot.convert lerobot /tmp/b --out /tmp/b_copy --episodes 0:2
+
+Exit codes: 0 done; 1 bad input or a failed write (the message names the episode and field,
+finished episodes are kept for ``--resume``); 3 the dataset was written but ``--push`` failed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from tqdm import tqdm
+
+from rebot_lerobot.errors import EpisodeError, PushError, RebotError
+from rebot_lerobot.sinks.lerobot import LeRobotSink, VideoSettings, WriteMode, push_dataset
+from rebot_lerobot.sources.base import EpisodeSource, parse_episode_selection
+
+SOURCE_KINDS = ("samples", "rlds", "lerobot")
+PRESETS = ("bridge", "droid")
+
+
+def open_source(
+    kind: str, path: str, preset: str = "bridge", episodes: Sequence[int] | None = None, split: str = "train"
+) -> EpisodeSource:
+    """Build the source of ``kind`` (``samples``, ``rlds`` or ``lerobot``) for ``path``."""
+    if kind == "samples":
+        from rebot_lerobot.sources.samples import SamplesSource
+
+        return SamplesSource(path, preset, episodes)
+    if kind == "rlds":
+        from rebot_lerobot.sources.rlds import RLDSSource
+
+        return RLDSSource(path, preset, split=split, episodes=episodes)
+    if kind == "lerobot":
+        from rebot_lerobot.sources.lerobot import LeRobotSource
+
+        return LeRobotSource(path, episodes)
+    raise RebotError(f"unknown source kind {kind!r}; known: {', '.join(SOURCE_KINDS)}")
+
+
+@dataclass
+class ConvertSummary:
+    """What a conversion did.
+
+    Attributes:
+        out: The dataset folder.
+        episodes_written: Episodes written by this run.
+        episodes_resumed: Episodes already finished by an earlier, interrupted run.
+        episodes_skipped: ``(episode_id, reason)`` of invalid episodes skipped with ``skip_invalid``.
+        frames: Frames written by this run.
+        seconds: Wall time of this run.
+        warnings: Non-fatal findings (empty instructions, ...).
+    """
+
+    out: Path
+    episodes_written: int = 0
+    episodes_resumed: int = 0
+    episodes_skipped: list[tuple[str, str]] = field(default_factory=list)
+    frames: int = 0
+    seconds: float = 0.0
+    warnings: list[str] = field(default_factory=list)
+    already_complete: bool = False
+
+    def line(self) -> str:
+        if self.already_complete:
+            return f"{self.out} is already complete; nothing to do"
+        rate = self.frames / self.seconds if self.seconds > 0 else 0.0
+        return (
+            f"wrote {self.episodes_written} episodes ({self.frames} frames) to {self.out} in {self.seconds:.1f} s "
+            f"({rate:.1f} frames/s); resumed {self.episodes_resumed}, skipped {len(self.episodes_skipped)}, "
+            f"warnings {len(self.warnings)}"
+        )
+
+
+def convert(
+    source: EpisodeSource,
+    out: str | Path,
+    repo_id: str | None = None,
+    mode: WriteMode = "new",
+    video: VideoSettings | None = None,
+    skip_invalid: bool = False,
+    progress: bool = True,
+    stop_after: int | None = None,
+) -> ConvertSummary:
+    """Write every selected episode of ``source`` to a LeRobot v3 dataset at ``out``.
+
+    Args:
+        source: Where episodes come from.
+        out: Dataset folder; written atomically (see :class:`~rebot_lerobot.sinks.lerobot.LeRobotSink`).
+        repo_id: Repo id stored in the dataset (default ``local/<out name>``).
+        mode: ``"new"``, ``"overwrite"`` or ``"resume"``.
+        video: Video encoding settings.
+        skip_invalid: Skip episodes that fail validation or decoding (reported) instead of stopping.
+        progress: Show a progress bar.
+        stop_after: Stop after writing this many episodes without finalizing, as an interruption
+            would (used by tests and to convert in several sittings).
+
+    Returns:
+        The summary; ``out`` is complete unless ``stop_after`` stopped the run.
+
+    Raises:
+        EpisodeError: An episode is invalid and ``skip_invalid`` is off; earlier episodes are kept.
+        SinkError: The output cannot be written (exists, disk full, ...).
+    """
+    started = time.perf_counter()
+    indices = source.episode_indices()
+    run_info = {"source": source.name, "format": source.source_format, "episodes": indices}
+    sink = LeRobotSink(out, repo_id=repo_id, mode=mode, video=video, run_info=run_info)
+    summary = ConvertSummary(out=sink.out)
+    if sink.already_complete:
+        summary.already_complete = True
+        return summary
+    bar = tqdm(total=len(indices), desc="convert", unit="ep", disable=not progress)
+    for order, index in enumerate(indices):
+        if sink.is_finished(order):
+            summary.episodes_resumed += 1
+            bar.update()
+            continue
+        if stop_after is not None and summary.episodes_written >= stop_after:
+            bar.close()
+            summary.seconds = time.perf_counter() - started
+            return summary
+        try:
+            episode = source.load(index)
+            summary.frames += sink.write(episode, order)
+        except EpisodeError as exc:
+            if not skip_invalid:
+                bar.close()
+                raise
+            summary.episodes_skipped.append((exc.episode, str(exc)))
+            bar.update()
+            continue
+        summary.warnings.extend(episode.warnings)
+        summary.episodes_written += 1
+        bar.update()
+        bar.set_postfix(frames=summary.frames)
+    bar.close()
+    sink.finalize()
+    summary.seconds = time.perf_counter() - started
+    return summary
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m rebot_lerobot.convert", description=__doc__, formatter_class=argparse.RawTextHelpFormatter
+    )
+    parser.add_argument("kind", choices=SOURCE_KINDS, help="source format")
+    parser.add_argument("src", help="source folder (or Hub repo id for 'lerobot')")
+    parser.add_argument("--preset", choices=PRESETS, default="bridge", help="feature layout (samples, rlds)")
+    parser.add_argument("--out", required=True, type=Path, help="output dataset folder")
+    parser.add_argument("--repo-id", default=None, help="dataset repo id (default local/<out name>)")
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--overwrite", action="store_true", help="replace --out once the new dataset is complete")
+    group.add_argument("--resume", action="store_true", help="continue an interrupted conversion")
+    parser.add_argument("--episodes", default=None, help="selection, e.g. '0:10', '3', '0,2,5' (default all)")
+    parser.add_argument("--split", default="train", help="RLDS split (default train)")
+    parser.add_argument("--skip-invalid", action="store_true", help="skip invalid episodes instead of stopping")
+    parser.add_argument("--vcodec", default="libsvtav1", help="video codec: libsvtav1 (default) or h264")
+    parser.add_argument("--crf", type=int, default=30, help="video quality, lower is better (default 30)")
+    parser.add_argument("--push", action="store_true", help="upload to the Hub after writing")
+    parser.add_argument("--private", action="store_true", help="create the Hub repo as private")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    mode: WriteMode = "overwrite" if args.overwrite else "resume" if args.resume else "new"
+    try:
+        source = open_source(args.kind, args.src, args.preset, parse_episode_selection(args.episodes), args.split)
+        summary = convert(
+            source,
+            args.out,
+            repo_id=args.repo_id,
+            mode=mode,
+            video=VideoSettings(vcodec=args.vcodec, crf=args.crf),
+            skip_invalid=args.skip_invalid,
+            progress=not args.no_progress,
+        )
+    except RebotError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    for warning in summary.warnings:
+        print(f"warning: {warning}", file=sys.stderr)
+    for episode_id, reason in summary.episodes_skipped:
+        print(f"skipped {episode_id}: {reason}", file=sys.stderr)
+    print(summary.line())
+    if args.push:
+        try:
+            url = push_dataset(summary.out, args.repo_id or f"local/{summary.out.name}", private=args.private)
+        except PushError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 3
+        print(f"pushed to {url}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,152 @@
+"""The LeRobot writer: round trip, atomicity, resume, overwrite, push offline, full disk."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from lerobot.datasets import LeRobotDataset
+
+from rebot_lerobot.errors import EpisodeError, PushError, SinkError
+from rebot_lerobot.sinks.lerobot import (
+    LeRobotSink,
+    VideoSettings,
+    is_lerobot_dataset,
+    push_dataset,
+    read_provenance,
+    staging_dir_for,
+)
+from rebot_lerobot.sources.samples import SamplesSource
+
+FAST = VideoSettings(vcodec="h264", crf=18)
+
+
+def write_all(source: SamplesSource, out: Path, mode: str = "new") -> LeRobotSink:
+    sink = LeRobotSink(out, mode=mode, video=FAST)  # type: ignore[arg-type]
+    for order, index in enumerate(source.episode_indices()):
+        if not sink.is_finished(order):
+            sink.write(source.load(index), order)
+    sink.finalize()
+    return sink
+
+
+def test_round_trip_keeps_actions_tasks_and_provenance(bridge_samples: Path, tmp_path: Path) -> None:
+    source = SamplesSource(bridge_samples)
+    out = tmp_path / "ds"
+    write_all(source, out)
+    assert not staging_dir_for(out).exists()
+    dataset = LeRobotDataset("local/ds", root=out)
+    assert dataset.meta.total_episodes == 4 and dataset.meta.robot_type == "widowx_250s"
+    assert dataset.meta.fps == 5
+    for index in range(4):
+        record = dataset.meta.episodes[index]
+        episode = source.load(index)
+        assert record["length"] == episode.length
+        actions = np.stack(
+            [
+                dataset.hf_dataset[i]["action"].numpy()
+                for i in range(record["dataset_from_index"], record["dataset_to_index"])
+            ]
+        )
+        np.testing.assert_array_equal(actions, episode.action)
+    assert list(dataset.meta.tasks.index) == ["put the green cube on the towel"]
+    provenance = read_provenance(out)
+    assert [p["episode_index"] for p in provenance] == [0, 1, 2, 3]
+    assert provenance[2]["episode_id"] == "samples/episode_2" and provenance[2]["source_format"] == "samples"
+
+
+def test_existing_out_needs_overwrite_or_resume(bridge_samples: Path, tmp_path: Path) -> None:
+    out = tmp_path / "ds"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    with pytest.raises(SinkError, match="--overwrite"):
+        LeRobotSink(out)
+    with pytest.raises(SinkError, match="not a LeRobot dataset"):
+        LeRobotSink(out, mode="overwrite")
+    assert (out / "notes.txt").read_text() == "mine"
+
+
+def test_failed_episode_leaves_no_trace_and_keeps_finished_ones(bridge_samples: Path, tmp_path: Path) -> None:
+    (bridge_samples / "episode_2" / "rgb.mp4").write_bytes(
+        (bridge_samples / "episode_2" / "rgb.mp4").read_bytes()[:1500]
+    )
+    source = SamplesSource(bridge_samples)
+    out = tmp_path / "ds"
+    sink = LeRobotSink(out, video=FAST)
+    sink.write(source.load(0), 0)
+    sink.write(source.load(1), 1)
+    with pytest.raises(EpisodeError) as info:
+        sink.write(source.load(2), 2)
+    assert info.value.episode == "samples/episode_2"
+    assert sink.finished_orders() == [0, 1] and not sink.shard_dir(2).exists()
+    assert not out.exists()  # nothing that looks like a dataset at --out
+    with pytest.raises(SinkError, match="--resume"):
+        LeRobotSink(out)
+    resumed = LeRobotSink(out, mode="resume", video=FAST)
+    assert resumed.finished_orders() == [0, 1]
+
+
+def test_overwrite_replaces_only_when_complete(bridge_samples: Path, tmp_path: Path) -> None:
+    source = SamplesSource(bridge_samples, episodes=[0, 1])
+    out = tmp_path / "ds"
+    write_all(source, out)
+    sink = LeRobotSink(out, mode="overwrite", video=FAST)
+    sink.write(SamplesSource(bridge_samples).load(3), 0)
+    # interrupted here: the old dataset is still there, whole
+    assert LeRobotDataset("local/ds", root=out).meta.total_episodes == 2
+    sink.finalize()
+    dataset = LeRobotDataset("local/ds", root=out)
+    assert dataset.meta.total_episodes == 1 and dataset.meta.episodes[0]["length"] == 15
+
+
+def test_episode_that_does_not_fit_the_dataset(bridge_samples: Path, tmp_path: Path) -> None:
+    source = SamplesSource(bridge_samples)
+    sink = LeRobotSink(tmp_path / "ds", video=FAST)
+    sink.write(source.load(0), 0)
+    other = source.load(1)
+    other.robot_type = "franka_panda_robotiq_2f85"
+    with pytest.raises(EpisodeError, match="robot_type"):
+        sink.write(other, 1)
+
+
+def test_resume_refuses_a_different_run(bridge_samples: Path, tmp_path: Path) -> None:
+    out = tmp_path / "ds"
+    sink = LeRobotSink(out, video=FAST, run_info={"source": "a"})
+    sink.write(SamplesSource(bridge_samples).load(0), 0)
+    with pytest.raises(SinkError, match="different run"):
+        LeRobotSink(out, mode="resume", run_info={"source": "b"})
+
+
+def test_push_offline_fails_clearly_and_keeps_local(bridge_samples: Path, tmp_path: Path) -> None:
+    out = tmp_path / "ds"
+    write_all(SamplesSource(bridge_samples, episodes=[0]), out)
+    assert os.environ.get("HF_HUB_OFFLINE") == "1"
+    with pytest.raises(PushError, match="HF_HUB_OFFLINE") as info:
+        push_dataset(out, "someone/ds")
+    assert str(out) in str(info.value)
+    assert LeRobotDataset("local/ds", root=out).meta.total_episodes == 1
+
+
+def _can_mount_tmpfs() -> bool:
+    return os.geteuid() == 0 and shutil.which("mount") is not None
+
+
+@pytest.mark.skipif(not _can_mount_tmpfs(), reason="needs root to mount a small tmpfs (a real full disk)")
+def test_full_disk_gives_clear_error_and_no_dataset(bridge_samples: Path, tmp_path: Path) -> None:
+    disk = tmp_path / "small_disk"
+    disk.mkdir()
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=160k", "tmpfs", str(disk)], capture_output=True)
+    if mounted.returncode != 0:
+        pytest.skip(f"cannot mount tmpfs here: {mounted.stderr.decode().strip()}")
+    try:
+        source = SamplesSource(bridge_samples)
+        out = disk / "ds"
+        with pytest.raises(SinkError, match="no space left"):
+            write_all(source, out)
+        assert not is_lerobot_dataset(out)
+    finally:
+        subprocess.run(["umount", str(disk)], check=False)
