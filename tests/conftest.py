@@ -7,11 +7,11 @@ import os
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from pathlib import Path  # noqa: E402
+from pathlib import Path
 
-import pytest  # noqa: E402
+import pytest
 
-from tests.helpers import write_bridge_samples  # noqa: E402
+from tests.helpers import write_bridge_samples
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 """The project's read-only shared data (``../shared`` from the repository root); may be absent."""

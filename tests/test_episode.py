@@ -48,7 +48,7 @@ def test_nan_action_names_episode_field_and_frame() -> None:
 def test_inf_state_is_rejected() -> None:
     state = np.zeros((6, 7))
     state[0, 0] = np.inf
-    with pytest.raises(EpisodeError, match="observation.state"):
+    with pytest.raises(EpisodeError, match=r"observation\.state"):
         make_episode(state=state)
 
 

@@ -103,7 +103,7 @@ def test_corrupt_annotation_and_missing_video(bridge_samples: Path) -> None:
     with pytest.raises(EpisodeError, match=r"annotation\.json"):
         SamplesSource(bridge_samples).load(0)
     (bridge_samples / "episode_1" / "rgb.mp4").unlink()
-    with pytest.raises(EpisodeError, match="observation.images.image_0"):
+    with pytest.raises(EpisodeError, match=r"observation\.images\.image_0"):
         SamplesSource(bridge_samples).load(1)
 
 

@@ -1,0 +1,74 @@
+# rebot-lerobot: `make setup`, `make test`, `make demo`, `make lint`.
+# Everything the project needs is installed from here, on a fresh machine, including system packages
+# when run as root. lerobot 0.6.1 needs Python >= 3.12: we use python3.12 on PATH, else pyenv's.
+
+SHELL := /bin/bash
+VENV ?= .venv
+PY := $(VENV)/bin/python
+SHARED ?= $(abspath ../shared)
+TORCH_VERSION ?= 2.11.0
+
+# Tests and the demo run offline and headless; the robot models come from ../shared when present.
+export HF_HUB_OFFLINE ?= 1
+export MUJOCO_GL ?= egl
+ifneq ($(wildcard $(SHARED)/menagerie),)
+export MENAGERIE_ROOT ?= $(SHARED)/menagerie
+endif
+
+# Prefer 3.12, the version lerobot 0.6.1 is tested on; accept a newer one when that is all there is.
+PYTHON312 := $(shell for p in python3.12 \
+	$$(command -v pyenv >/dev/null 2>&1 && ls -d $$(pyenv root)/versions/3.12*/bin/python 2>/dev/null | sort -V | tail -1) \
+	python3 python3.13; do command -v $$p >/dev/null 2>&1 && $$p -c 'import sys; sys.exit(sys.version_info < (3, 12))' 2>/dev/null && { command -v $$p; break; }; done)
+
+# Debian packages: EGL for headless MuJoCo, FFmpeg 5 shared libraries for torchcodec's decoder.
+APT_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libavutil57 libavcodec59 libavformat59 \
+	libavdevice59 libavfilter8 libswscale6 libswresample4
+
+.PHONY: setup system-deps test lint format demo clean
+
+setup: system-deps $(VENV)/.installed
+
+system-deps:
+	@missing=$$(for p in $(APT_PACKAGES); do dpkg-query -W -f='$${Status}' $$p 2>/dev/null | grep -q "ok installed" || echo $$p; done); \
+	if [ -n "$$missing" ]; then \
+		if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+			echo "installing system packages: $$missing"; \
+			apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing >/dev/null; \
+		else \
+			echo "warning: missing system packages ($$missing); install them with apt-get as root" >&2; \
+		fi; \
+	fi
+
+$(VENV)/.installed: pyproject.toml
+	@test -n "$(PYTHON312)" || { echo "error: no Python >= 3.12 found (tried python3.12, pyenv 3.12, python3, python3.13)" >&2; exit 1; }
+	@echo "using $(PYTHON312)"
+	test -x $(PY) || $(PYTHON312) -m venv $(VENV)
+	$(PY) -m pip install -q -U pip
+	# torch first, pinned to the build lerobot 0.6.1 accepts (a CUDA wheel; runs on CPU)
+	$(PY) -m pip install -q torch==$(TORCH_VERSION)
+	$(PY) -m pip install -q -e ".[dev,train]"
+	$(PY) -m pip check
+	touch $@
+
+test: setup
+	$(PY) -m pytest -q
+
+lint: setup
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+
+format: setup
+	$(VENV)/bin/ruff format .
+	$(VENV)/bin/ruff check --fix .
+
+# The main job on the embedded default: the shared Bridge sample when ../shared is present.
+DEMO_OUT ?= outputs/demo
+demo: setup
+	@if [ -d "$(SHARED)/data/bridge_v2" ]; then \
+		$(PY) -m rebot_lerobot.convert samples $(SHARED)/data/bridge_v2 --preset bridge --out $(DEMO_OUT)/bridge_lerobot --overwrite; \
+	else \
+		echo "../shared is absent: the self-rendered sample episode arrives with the synthesis stage (issue 6)" >&2; exit 1; \
+	fi
+
+clean:
+	rm -rf $(VENV) outputs .pytest_cache .ruff_cache
