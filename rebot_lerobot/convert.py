@@ -167,7 +167,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--split", default="train", help="RLDS split (default train)")
     parser.add_argument("--skip-invalid", action="store_true", help="skip invalid episodes instead of stopping")
     parser.add_argument("--vcodec", default="libsvtav1", help="video codec: libsvtav1 (default) or h264")
-    parser.add_argument("--crf", type=int, default=30, help="video quality, lower is better (default 30)")
+    parser.add_argument(
+        "--crf", type=int, default=None, help="video quality, lower is better (default 30; 24 under 160 px)"
+    )
     parser.add_argument("--push", action="store_true", help="upload to the Hub after writing")
     parser.add_argument("--private", action="store_true", help="create the Hub repo as private")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")

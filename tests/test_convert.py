@@ -177,3 +177,21 @@ def test_killed_conversion_leaves_no_dataset_and_resume_completes_it(tmp_path: P
     assert resumed.returncode == 0, resumed.stderr
     assert "resumed 2" in resumed.stdout or "resumed 3" in resumed.stdout
     assert _summary(out) == _summary(reference)
+
+
+@pytest.mark.slow
+def test_convert_real_bridge_rlds(tmp_path: Path) -> None:
+    from rebot_lerobot.sources.rlds import RLDSSource
+
+    root = shared_path("data", "bridge_rlds_debug", "bridge_dataset", "1.0.0")
+    out = tmp_path / "r"
+    assert main(["rlds", str(root), "--preset", "bridge", "--out", str(out), "--episodes", "0:4", "--no-progress"]) == 0
+    converted, original = LeRobotSource(out), RLDSSource(root, "bridge", episodes=[0, 1, 2, 3])
+    assert len(converted) == 4 and converted.robot_type == "widowx_250s"
+    for index in range(4):
+        copy, source = converted.load(index), original.load(index)
+        assert copy.length == source.length == 10 and copy.instruction == source.instruction
+        np.testing.assert_array_equal(copy.action, source.action)
+        for camera in source.cameras:
+            pairs = zip(copy.cameras[camera], source.cameras[camera], strict=True)
+            assert min(psnr(a, b) for a, b in pairs) >= 30.0
