@@ -1,0 +1,177 @@
+"""Robot twins from MuJoCo Menagerie: joints, end-effector site, gripper mapping, base frame.
+
+Models come from the ``mujoco-menagerie`` package, which honours ``MENAGERIE_ROOT`` (tests use
+``../shared/menagerie``; with internet access it downloads the canonical models).
+
+Frames:
+    * World = the robot base frame the dataset's end-effector poses are given in. Each twin puts its
+      base there, at the world origin.
+    * ``ee`` site: the frame the dataset's end-effector pose refers to, position AND orientation, so
+      that IK can target the recorded pose directly.
+    * ``tcp`` site: the grasp centre between the fingertips; objects are placed there at grasp time.
+
+Measured on the shared data (see tests/test_robots.py):
+    * Bridge (WidowX 250s): the recorded pose is interbotix's ``ee_gripper_link``, 93.575 mm ahead of
+      ``gripper_link`` along its x axis, and its orientation is the gripper frame turned by
+      ``R = [[0, 0, 1], [0, -1, 0], [1, 0, 0]]`` (its rpy (pi, 0, 0) means "gripper pointing down").
+      The recorded actions are exactly ``dp = R_t^T (p_{t+1} - p_t)`` and ``R_{t+1} = R_t Rpy(a)``.
+    * DROID (Panda + 2F-85): the recorded cartesian pose is forward kinematics of the menagerie
+      Panda's ``hand`` body, 107 mm beyond ``link7``.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from rebot_lerobot.errors import RebotError
+
+
+class RobotError(RebotError, ValueError):
+    """A robot model cannot be built or a robot type is unknown."""
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """What the twin needs to know about one robot.
+
+    Attributes:
+        robot_type: Key of :data:`rebot_lerobot.episode.ROBOT_TYPES`.
+        menagerie_name: Menagerie robot folder.
+        arm_joints: Arm joint names, base to wrist, in the order of the dataset's joint vectors.
+        arm_actuators: Position actuators of those joints, same order.
+        gripper_actuator: Actuator that opens and closes the gripper.
+        gripper_ctrl_open: Actuator command for the dataset's gripper value 0 (open).
+        gripper_ctrl_closed: Actuator command for the dataset's gripper value 1 (closed).
+        max_opening_m: Widest gap between the fingers, metres.
+        finger_bodies: Bodies whose contacts count as "in the gripper".
+        home_qpos: Arm joint positions (rad) to start IK from.
+        build: Function returning the robot's ``MjSpec`` with ``ee`` and ``tcp`` sites added.
+    """
+
+    robot_type: str
+    menagerie_name: str
+    arm_joints: tuple[str, ...]
+    arm_actuators: tuple[str, ...]
+    gripper_actuator: str
+    gripper_ctrl_open: float
+    gripper_ctrl_closed: float
+    max_opening_m: float
+    finger_bodies: tuple[str, ...]
+    home_qpos: tuple[float, ...]
+    build: Callable[[], mujoco.MjSpec] = field(repr=False)
+    ee_site: str = "ee"
+    tcp_site: str = "tcp"
+
+    def gripper_ctrl(self, closure: float | np.ndarray) -> float | np.ndarray:
+        """Actuator command for a gripper closure (0 = open .. 1 = closed)."""
+        closure = np.clip(closure, 0.0, 1.0)
+        return self.gripper_ctrl_open + closure * (self.gripper_ctrl_closed - self.gripper_ctrl_open)
+
+
+def _menagerie_spec(name: str, entry: str) -> mujoco.MjSpec:
+    import mujoco_menagerie
+
+    try:
+        return mujoco_menagerie.get(name).spec(entry)
+    except Exception as exc:  # download or registry errors
+        root = os.environ.get("MENAGERIE_ROOT")
+        hint = f" (MENAGERIE_ROOT={root})" if root else " (set MENAGERIE_ROOT to an offline copy when offline)"
+        raise RobotError(f"cannot load menagerie model {name}/{entry}{hint}: {exc}") from exc
+
+
+def _enable_gravity_compensation(spec: mujoco.MjSpec) -> None:
+    # The real arms hold their pose under gravity; without compensation position actuators sag by
+    # m g l / kp, millimetres that would show up as misalignment with the video.
+    for body in spec.worldbody.find_all(mujoco.mjtObj.mjOBJ_BODY):
+        body.gravcomp = 1.0
+
+
+WIDOWX_EE_OFFSET_M = 0.093575
+"""``ee_gripper_link`` ahead of ``gripper_link`` in the interbotix WidowX 250s description (m)."""
+WIDOWX_EE_QUAT_WXYZ = (0.0, np.sqrt(0.5), 0.0, np.sqrt(0.5))
+"""Site orientation so that the site frame is Bridge's end-effector frame: R = [[0,0,1],[0,-1,0],[1,0,0]]."""
+
+
+def _build_widowx() -> mujoco.MjSpec:
+    spec = _menagerie_spec("trossen_wx250s", "wx250s")
+    gripper = spec.body("wx250s/gripper_link")
+    gripper.add_site(name="ee", pos=[WIDOWX_EE_OFFSET_M, 0, 0], quat=list(WIDOWX_EE_QUAT_WXYZ), size=[0.004] * 3)
+    # Finger pads (the collision spheres) sit 42 mm into the 66 mm-offset finger links.
+    gripper.add_site(name="tcp", pos=[0.066 + 0.042, 0, 0], size=[0.004] * 3)
+    for actuator in spec.actuators:
+        if actuator.name != "gripper":
+            # Stiffer than menagerie's kp=50 so replay follows the recorded pose within a millimetre.
+            actuator.gainprm[0] = 400.0
+            actuator.biasprm[1] = -400.0
+            actuator.biasprm[2] = -40.0
+            actuator.forcerange = [-60.0, 60.0]
+    _enable_gravity_compensation(spec)
+    return spec
+
+
+PANDA_HAND_POS = (0.0, 0.0, 0.107)
+PANDA_HAND_QUAT_WXYZ = (0.9238795, 0.0, 0.0, -0.3826834)
+"""Pose of menagerie ``panda.xml``'s ``hand`` body in ``link7``: DROID's cartesian poses refer to it."""
+
+
+def _build_panda_robotiq() -> mujoco.MjSpec:
+    spec = _menagerie_spec("franka_emika_panda", "panda_nohand")
+    gripper = _menagerie_spec("robotiq_2f85", "2f85")
+    link7 = spec.body("link7")
+    link7.add_site(name="ee", pos=list(PANDA_HAND_POS), quat=list(PANDA_HAND_QUAT_WXYZ), size=[0.004] * 3)
+    # The 2F-85 model asks for elliptic friction cones (better for grasping); match it so attach agrees.
+    spec.option.cone = gripper.option.cone
+    spec.attach(gripper, prefix="gripper/", site=spec.site("attachment_site"))
+    pinch = spec.site("gripper/pinch")
+    pinch.parent.add_site(name="tcp", pos=list(pinch.pos), quat=list(pinch.quat), size=[0.004] * 3)
+    _enable_gravity_compensation(spec)
+    return spec
+
+
+ROBOTS: dict[str, RobotSpec] = {
+    "widowx_250s": RobotSpec(
+        robot_type="widowx_250s",
+        menagerie_name="trossen_wx250s",
+        arm_joints=("waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate"),
+        arm_actuators=("waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate"),
+        gripper_actuator="gripper",
+        gripper_ctrl_open=0.037,
+        gripper_ctrl_closed=0.015,
+        max_opening_m=0.074,
+        finger_bodies=("wx250s/left_finger_link", "wx250s/right_finger_link"),
+        home_qpos=(0.0, -0.4, 0.4, 0.0, 1.2, 0.0),
+        build=_build_widowx,
+    ),
+    "franka_panda_robotiq_2f85": RobotSpec(
+        robot_type="franka_panda_robotiq_2f85",
+        menagerie_name="franka_emika_panda",
+        arm_joints=tuple(f"joint{i}" for i in range(1, 8)),
+        arm_actuators=tuple(f"actuator{i}" for i in range(1, 8)),
+        gripper_actuator="gripper/fingers_actuator",
+        gripper_ctrl_open=0.0,
+        gripper_ctrl_closed=255.0,
+        max_opening_m=0.085,
+        finger_bodies=(
+            "gripper/left_pad",
+            "gripper/right_pad",
+            "gripper/left_silicone_pad",
+            "gripper/right_silicone_pad",
+            "gripper/left_follower",
+            "gripper/right_follower",
+        ),
+        home_qpos=(0.0, -0.6, 0.0, -2.4, 0.0, 1.9, 0.8),
+        build=_build_panda_robotiq,
+    ),
+}
+
+
+def robot_spec(robot_type: str) -> RobotSpec:
+    """The :class:`RobotSpec` of ``robot_type``; raises :class:`RobotError` listing known types."""
+    if robot_type not in ROBOTS:
+        raise RobotError(f"unknown robot type {robot_type!r}; known: {', '.join(sorted(ROBOTS))}")
+    return ROBOTS[robot_type]

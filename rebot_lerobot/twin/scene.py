@@ -1,0 +1,323 @@
+"""Assemble robot + table + lights + cameras + objects into one MuJoCo model, and render it.
+
+The scene owns its renderers: one per camera, created on first use and reused for every frame,
+with shadows, reflections and the skybox off (they cost 8x and must not leak into layers that are
+composited over a real background). Renders return RGB, per-pixel robot / object / container masks
+from MuJoCo's segmentation pass and, optionally, metric depth.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from rebot_lerobot.twin.camera import CameraCalibration
+from rebot_lerobot.twin.robots import RobotSpec, robot_spec
+
+OPENCV_TO_MUJOCO_CAMERA = np.diag([1.0, -1.0, -1.0])
+"""A MuJoCo camera looks down its -z with y up; OpenCV's looks down +z with y down."""
+
+ROBOT_PREFIX = "robot/"
+OBJECT_BODY = "object"
+CONTAINER_BODY = "container"
+
+
+@dataclass
+class PlacedObject:
+    """An object of the library placed in the scene.
+
+    Attributes:
+        obj: The object (a ``rebot_lerobot.twin.objects.SceneObject``).
+        position: Bottom-centre position, metres, world frame.
+        yaw_rad: Rotation about the world z axis.
+        role: ``"object"`` (the one grasped) or ``"container"`` (where it is released).
+    """
+
+    obj: object
+    position: np.ndarray
+    yaw_rad: float = 0.0
+    role: str = OBJECT_BODY
+
+
+@dataclass
+class SceneConfig:
+    """Everything that defines a twin scene.
+
+    Attributes:
+        robot_type: Key of :data:`rebot_lerobot.twin.robots.ROBOTS`.
+        cameras: Camera name to calibration (world = robot base frame).
+        table_height_m: Height of the table top in the robot base frame, metres.
+        table_size_m: Table top extent (x, y), metres.
+        table_center_xy_m: Table top centre (x, y), metres.
+        objects: Objects to place.
+        timestep_s: Physics time step, seconds.
+        table_rgba: Table colour (only seen in twin renders, never composited).
+    """
+
+    robot_type: str
+    cameras: dict[str, CameraCalibration] = field(default_factory=dict)
+    table_height_m: float = 0.0
+    table_size_m: tuple[float, float] = (1.6, 1.6)
+    table_center_xy_m: tuple[float, float] = (0.4, 0.0)
+    objects: list[PlacedObject] = field(default_factory=list)
+    timestep_s: float = 0.002
+    table_rgba: tuple[float, float, float, float] = (0.55, 0.5, 0.45, 1.0)
+
+
+def camera_pose_mujoco(calibration: CameraCalibration) -> tuple[np.ndarray, np.ndarray]:
+    """MuJoCo camera position (3,) and quaternion (w, x, y, z) for an OpenCV-axes calibration."""
+    rotation = calibration.T_world_from_camera[:3, :3] @ OPENCV_TO_MUJOCO_CAMERA
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, rotation.ravel())
+    return calibration.T_world_from_camera[:3, 3].copy(), quat
+
+
+def _principal_offset_px(calibration: CameraCalibration) -> list[float]:
+    """MuJoCo's principal point: an offset from the image centre, both axes flipped from OpenCV's.
+
+    Checked by rendering spheres at known points against :meth:`CameraCalibration.project`
+    (tests/test_scene.py): with this offset they land on the same pixel.
+    """
+    return [
+        (calibration.width - 1) / 2 - calibration.K[0, 2],
+        (calibration.height - 1) / 2 - calibration.K[1, 2],
+    ]
+
+
+TABLE_GEOM_GROUP = 1
+"""Geom group of the table: visible in twin renders, hidden in layers composited over real video."""
+
+
+def build_spec(config: SceneConfig) -> tuple[mujoco.MjSpec, RobotSpec, str]:
+    """The ``MjSpec`` of a scene, the spec of its robot and the name of the robot's root body."""
+    robot = robot_spec(config.robot_type)
+    spec = mujoco.MjSpec()
+    spec.modelname = f"rebot_{config.robot_type}"
+    spec.option.timestep = config.timestep_s
+    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    spec.option.impratio = 10.0  # stiffer friction relative to normal force: grasps do not slip
+    spec.option.noslip_iterations = 3
+    spec.visual.headlight.ambient = [0.4, 0.4, 0.4]
+    spec.visual.headlight.diffuse = [0.5, 0.5, 0.5]
+    spec.visual.headlight.specular = [0.0, 0.0, 0.0]
+    spec.visual.global_.offwidth = max([640, *(c.width for c in config.cameras.values())])
+    spec.visual.global_.offheight = max([480, *(c.height for c in config.cameras.values())])
+
+    world = spec.worldbody
+    world.add_light(name="key", pos=[0.3, -0.3, 1.5], dir=[0, 0.2, -1], diffuse=[0.5, 0.5, 0.5], castshadow=False)
+    half_x, half_y = (s / 2 for s in config.table_size_m)
+    world.add_geom(
+        name="table",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[half_x, half_y, 0.02],
+        pos=[*config.table_center_xy_m, config.table_height_m - 0.02],
+        rgba=list(config.table_rgba),
+        friction=[1.0, 0.005, 0.0001],
+        group=TABLE_GEOM_GROUP,
+    )
+
+    robot_model = robot.build()
+    # attach() keeps the parent's options and warns when they differ: make them agree.
+    robot_model.option.cone = spec.option.cone
+    robot_model.option.integrator = spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    frame = world.add_frame(name="robot_base")
+    root_name = robot_model.worldbody.first_body().name
+    frame.attach_body(robot_model.worldbody.first_body(), ROBOT_PREFIX, "")
+    for camera_name, calibration in config.cameras.items():
+        position, quat = camera_pose_mujoco(calibration)
+        camera = world.add_camera(name=f"cam/{camera_name}", pos=position, quat=quat)
+        camera.sensor_size = [calibration.width * 1e-5, calibration.height * 1e-5]  # any size: pixels rule
+        camera.resolution = [calibration.width, calibration.height]
+        camera.focal_pixel = [calibration.K[0, 0], calibration.K[1, 1]]
+        camera.principal_pixel = _principal_offset_px(calibration)
+    for placed in config.objects:
+        placed.obj.add_to(spec, placed.role, np.asarray(placed.position, dtype=float), placed.yaw_rad)  # type: ignore[attr-defined]
+    return spec, robot, root_name
+
+
+class Scene:
+    """A compiled twin scene with its physics state and renderers.
+
+    Args:
+        config: What to build.
+
+    Attributes:
+        model: The compiled ``MjModel``.
+        data: Its ``MjData``.
+        robot: The robot's spec (joint names, sites, gripper mapping).
+    """
+
+    def __init__(self, config: SceneConfig) -> None:
+        self.config = config
+        self.spec, self.robot, root_name = build_spec(config)
+        self.model = self.spec.compile()
+        self.data = mujoco.MjData(self.model)
+        model = self.model
+        self.arm_qpos_adr = np.array(
+            [model.jnt_qposadr[model.joint(ROBOT_PREFIX + j).id] for j in self.robot.arm_joints]
+        )
+        self.arm_dof_adr = np.array([model.jnt_dofadr[model.joint(ROBOT_PREFIX + j).id] for j in self.robot.arm_joints])
+        self.arm_joint_range = np.array(
+            [model.jnt_range[model.joint(ROBOT_PREFIX + j).id] for j in self.robot.arm_joints]
+        )
+        self.arm_actuator_ids = np.array([model.actuator(ROBOT_PREFIX + a).id for a in self.robot.arm_actuators])
+        self.gripper_actuator_id = model.actuator(ROBOT_PREFIX + self.robot.gripper_actuator).id
+        self.ee_site_id = model.site(ROBOT_PREFIX + self.robot.ee_site).id
+        self.tcp_site_id = model.site(ROBOT_PREFIX + self.robot.tcp_site).id
+        robot_root = model.body(ROBOT_PREFIX + root_name).id
+        self.robot_body_ids = {b for b in range(model.nbody) if _has_ancestor(model, b, robot_root)}
+        self.finger_body_ids = {model.body(ROBOT_PREFIX + name).id for name in self.robot.finger_bodies}
+        self.object_body_ids = {
+            role: model.body(role).id for role in (OBJECT_BODY, CONTAINER_BODY) if _has_body(model, role)
+        }
+        self._geom_label = self._geom_labels()
+        self._renderers: dict[tuple[str, str], mujoco.Renderer] = {}
+        self.reset()
+
+    def _geom_labels(self) -> np.ndarray:
+        """Per-geom label: 0 none, 1 robot, 2 object, 3 container."""
+        labels = np.zeros(self.model.ngeom, dtype=np.uint8)
+        roots = {1: self.robot_body_ids}
+        for label, role in ((2, OBJECT_BODY), (3, CONTAINER_BODY)):
+            if role in self.object_body_ids:
+                root = self.object_body_ids[role]
+                roots[label] = {b for b in range(self.model.nbody) if _has_ancestor(self.model, b, root)}
+        for geom in range(self.model.ngeom):
+            body = int(self.model.geom_bodyid[geom])
+            for label, bodies in roots.items():
+                if body in bodies:
+                    labels[geom] = label
+        return labels
+
+    # -- state ----------------------------------------------------------------------------------
+
+    def reset(self, arm_qpos: np.ndarray | None = None, gripper_closure: float = 0.0) -> None:
+        """Reset physics; pose the arm at ``arm_qpos`` (rad; default the robot's home) and hold it."""
+        mujoco.mj_resetData(self.model, self.data)
+        qpos = np.asarray(self.robot.home_qpos if arm_qpos is None else arm_qpos, dtype=float)
+        self.data.qpos[self.arm_qpos_adr] = qpos
+        self.set_arm_target(qpos)
+        self.set_gripper(gripper_closure)
+        mujoco.mj_forward(self.model, self.data)
+
+    def set_arm_target(self, arm_qpos: np.ndarray) -> None:
+        """Command the arm's position actuators (rad)."""
+        self.data.ctrl[self.arm_actuator_ids] = np.clip(arm_qpos, *self.arm_joint_range.T)
+
+    def set_gripper(self, closure: float) -> None:
+        """Command the gripper: 0 = open .. 1 = closed."""
+        self.data.ctrl[self.gripper_actuator_id] = self.robot.gripper_ctrl(closure)
+
+    def step(self, duration_s: float) -> None:
+        """Advance physics by ``duration_s`` seconds with the current commands."""
+        steps = max(1, round(duration_s / self.model.opt.timestep))
+        mujoco.mj_step(self.model, self.data, nstep=steps)
+
+    def arm_qpos(self) -> np.ndarray:
+        return self.data.qpos[self.arm_qpos_adr].copy()
+
+    def ee_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """End-effector (dataset frame) position (3,) metres and rotation matrix (3, 3)."""
+        return self.data.site_xpos[self.ee_site_id].copy(), self.data.site_xmat[self.ee_site_id].reshape(3, 3).copy()
+
+    def tcp_position(self) -> np.ndarray:
+        """Grasp centre between the fingertips, metres."""
+        return self.data.site_xpos[self.tcp_site_id].copy()
+
+    def object_position(self, role: str = OBJECT_BODY) -> np.ndarray:
+        """World position of the object's body origin (its bottom centre), metres."""
+        return self.data.xpos[self.object_body_ids[role]].copy()
+
+    def object_in_gripper_contact(self, role: str = OBJECT_BODY) -> bool:
+        """Whether both sides of the gripper touch the object (a real pinch, not a nudge)."""
+        if role not in self.object_body_ids:
+            return False
+        target = self.object_body_ids[role]
+        touching: set[int] = set()
+        for contact in self.data.contact[: self.data.ncon]:
+            bodies = (int(self.model.geom_bodyid[contact.geom1]), int(self.model.geom_bodyid[contact.geom2]))
+            roots = tuple(int(self.model.body_rootid[b]) for b in bodies)
+            for body, other_root in ((bodies[0], roots[1]), (bodies[1], roots[0])):
+                if body in self.finger_body_ids and other_root == target:
+                    touching.add(body)
+        return len(touching) >= 2
+
+    # -- rendering ------------------------------------------------------------------------------
+
+    def _renderer(self, camera: str, kind: str) -> mujoco.Renderer:
+        key = (camera, kind)
+        if key not in self._renderers:
+            calibration = self.config.cameras[camera]
+            renderer = mujoco.Renderer(self.model, calibration.height, calibration.width)
+            flags = renderer.scene.flags
+            flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
+            flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
+            flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = False
+            if kind == "segmentation":
+                renderer.enable_segmentation_rendering()
+            elif kind == "depth":
+                renderer.enable_depth_rendering()
+            self._renderers[key] = renderer
+        return self._renderers[key]
+
+    def render(self, camera: str, depth: bool = False, hide_table: bool = False) -> dict[str, np.ndarray]:
+        """Render one camera.
+
+        Args:
+            camera: A name of ``config.cameras``.
+            depth: Also return metric depth.
+            hide_table: Leave the table out of the RGB image (for layers composited on a real background).
+
+        Returns:
+            ``rgb`` (H, W, 3) uint8, ``robot_mask``, ``object_mask``, ``container_mask`` (H, W) bool,
+            and ``depth`` (H, W) float32 metres when asked.
+        """
+        option = mujoco.MjvOption()
+        if hide_table:
+            option.geomgroup[TABLE_GEOM_GROUP] = 0
+        cam = f"cam/{camera}"
+        rgb_renderer = self._renderer(camera, "rgb")
+        rgb_renderer.update_scene(self.data, camera=cam, scene_option=option)
+        out = {"rgb": rgb_renderer.render().copy()}
+        seg_renderer = self._renderer(camera, "segmentation")
+        seg_renderer.update_scene(self.data, camera=cam)
+        seg = seg_renderer.render()
+        geom_ids = np.where(seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 0], -1)
+        labels = np.where(geom_ids >= 0, self._geom_label[np.clip(geom_ids, 0, None)], 0)
+        out["robot_mask"] = labels == 1
+        out["object_mask"] = labels == 2
+        out["container_mask"] = labels == 3
+        if depth:
+            depth_renderer = self._renderer(camera, "depth")
+            depth_renderer.update_scene(self.data, camera=cam)
+            out["depth"] = depth_renderer.render().astype(np.float32)
+        return out
+
+    def close(self) -> None:
+        for renderer in self._renderers.values():
+            renderer.close()
+        self._renderers.clear()
+
+    def __enter__(self) -> Scene:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _has_ancestor(model: mujoco.MjModel, body: int, ancestor: int) -> bool:
+    while body > 0:
+        if body == ancestor:
+            return True
+        body = int(model.body_parentid[body])
+    return ancestor == 0
+
+
+def _has_body(model: mujoco.MjModel, name: str) -> bool:
+    try:
+        model.body(name)
+    except KeyError:
+        return False
+    return True
