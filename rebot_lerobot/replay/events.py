@@ -94,9 +94,6 @@ def detect_grasp_events(
         return GraspEvents(None, None, [], f"no grasp: closed for fewer than {min_closed_frames} frames")
     if len(segments) > 1 and policy == "skip":
         return GraspEvents(None, None, segments, f"skipped: {len(segments)} grasps")
-    if policy == "first":
-        chosen = segments[0]
-    else:
-        chosen = max(segments, key=lambda s: s[1] - s[0])
+    chosen = segments[0] if policy == "first" else max(segments, key=lambda s: s[1] - s[0])
     note = "" if len(segments) == 1 else f"{len(segments)} grasps; using the {policy} ({chosen[0]}..{chosen[1]})"
     return GraspEvents(chosen[0], chosen[1], segments, note)

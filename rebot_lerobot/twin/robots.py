@@ -15,8 +15,9 @@ Measured on the shared data (see tests/test_robots.py):
       ``gripper_link`` along its x axis, and its orientation is the gripper frame turned by
       ``R = [[0, 0, 1], [0, -1, 0], [1, 0, 0]]`` (its rpy (pi, 0, 0) means "gripper pointing down").
       The recorded actions are exactly ``dp = R_t^T (p_{t+1} - p_t)`` and ``R_{t+1} = R_t Rpy(a)``.
-    * DROID (Panda + 2F-85): the recorded cartesian pose is forward kinematics of the menagerie
-      Panda's ``hand`` body, 107 mm beyond ``link7``.
+    * DROID (Panda + 2F-85): the recorded cartesian position is forward kinematics of the menagerie
+      Panda's ``hand`` body, 107 mm beyond ``link7``; the recorded orientation is ``link7``'s axes
+      (the ``hand`` body is turned -45 deg about z from them).
 """
 
 from __future__ import annotations
@@ -49,6 +50,7 @@ class RobotSpec:
         gripper_ctrl_closed: Actuator command for the dataset's gripper value 1 (closed).
         max_opening_m: Widest gap between the fingers, metres.
         finger_bodies: Bodies whose contacts count as "in the gripper".
+        gripper_bodies: Other gripper bodies that may touch the table (palm, linkages).
         home_qpos: Arm joint positions (rad) to start IK from.
         build: Function returning the robot's ``MjSpec`` with ``ee`` and ``tcp`` sites added.
     """
@@ -64,6 +66,7 @@ class RobotSpec:
     finger_bodies: tuple[str, ...]
     home_qpos: tuple[float, ...]
     build: Callable[[], mujoco.MjSpec] = field(repr=False)
+    gripper_bodies: tuple[str, ...] = ()
     ee_site: str = "ee"
     tcp_site: str = "tcp"
 
@@ -91,6 +94,10 @@ def _enable_gravity_compensation(spec: mujoco.MjSpec) -> None:
         body.gravcomp = 1.0
 
 
+WIDOWX_ARM_KP = 5000.0
+"""Arm position gain (N m / rad)."""
+WIDOWX_ARM_KD = 100.0
+"""Arm damping (N m s / rad)."""
 WIDOWX_EE_OFFSET_M = 0.093575
 """``ee_gripper_link`` ahead of ``gripper_link`` in the interbotix WidowX 250s description (m)."""
 WIDOWX_EE_QUAT_WXYZ = (0.0, np.sqrt(0.5), 0.0, np.sqrt(0.5))
@@ -105,25 +112,29 @@ def _build_widowx() -> mujoco.MjSpec:
     gripper.add_site(name="tcp", pos=[0.066 + 0.042, 0, 0], size=[0.004] * 3)
     for actuator in spec.actuators:
         if actuator.name != "gripper":
-            # Stiffer than menagerie's kp=50 so replay follows the recorded pose within a millimetre.
-            actuator.gainprm[0] = 400.0
-            actuator.biasprm[1] = -400.0
-            actuator.biasprm[2] = -40.0
-            actuator.forcerange = [-60.0, 60.0]
+            # Much stiffer than menagerie's kp=50 (with its 0.1 kg m^2 armature) so the replayed arm
+            # follows the recorded pose within a few millimetres (kp=400 lagged by 11 mm, see
+            # benchmarks); damping near critical for that armature.
+            actuator.gainprm[0] = WIDOWX_ARM_KP
+            actuator.biasprm[1] = -WIDOWX_ARM_KP
+            actuator.biasprm[2] = -WIDOWX_ARM_KD
+            actuator.forcerange = [-200.0, 200.0]
     _enable_gravity_compensation(spec)
     return spec
 
 
 PANDA_HAND_POS = (0.0, 0.0, 0.107)
 PANDA_HAND_QUAT_WXYZ = (0.9238795, 0.0, 0.0, -0.3826834)
-"""Pose of menagerie ``panda.xml``'s ``hand`` body in ``link7``: DROID's cartesian poses refer to it."""
+"""Pose of menagerie ``panda.xml``'s ``hand`` body in ``link7``: DROID's cartesian positions refer to it."""
+DROID_EE_QUAT_WXYZ = (1.0, 0.0, 0.0, 0.0)
+"""DROID's cartesian orientation is ``link7``'s axes (measured: the ``hand`` body is turned 45 deg from it)."""
 
 
 def _build_panda_robotiq() -> mujoco.MjSpec:
     spec = _menagerie_spec("franka_emika_panda", "panda_nohand")
     gripper = _menagerie_spec("robotiq_2f85", "2f85")
     link7 = spec.body("link7")
-    link7.add_site(name="ee", pos=list(PANDA_HAND_POS), quat=list(PANDA_HAND_QUAT_WXYZ), size=[0.004] * 3)
+    link7.add_site(name="ee", pos=list(PANDA_HAND_POS), quat=list(DROID_EE_QUAT_WXYZ), size=[0.004] * 3)
     # The 2F-85 model asks for elliptic friction cones (better for grasping); match it so attach agrees.
     spec.option.cone = gripper.option.cone
     spec.attach(gripper, prefix="gripper/", site=spec.site("attachment_site"))
@@ -146,6 +157,7 @@ ROBOTS: dict[str, RobotSpec] = {
         finger_bodies=("wx250s/left_finger_link", "wx250s/right_finger_link"),
         home_qpos=(0.0, -0.4, 0.4, 0.0, 1.2, 0.0),
         build=_build_widowx,
+        gripper_bodies=("wx250s/gripper_link",),
     ),
     "franka_panda_robotiq_2f85": RobotSpec(
         robot_type="franka_panda_robotiq_2f85",
@@ -166,6 +178,15 @@ ROBOTS: dict[str, RobotSpec] = {
         ),
         home_qpos=(0.0, -0.6, 0.0, -2.4, 0.0, 1.9, 0.8),
         build=_build_panda_robotiq,
+        gripper_bodies=(
+            "gripper/base",
+            "gripper/left_driver",
+            "gripper/right_driver",
+            "gripper/left_coupler",
+            "gripper/right_coupler",
+            "gripper/left_spring_link",
+            "gripper/right_spring_link",
+        ),
     ),
 }
 

@@ -86,6 +86,11 @@ def _principal_offset_px(calibration: CameraCalibration) -> list[float]:
     ]
 
 
+TABLE_COLLISION_BIT = 2
+"""The table collides with objects and the gripper but not with the arm: its box is a guess of the
+real table's extent and would otherwise cut through arm links near the base (DROID's Panda stands
+beside tables whose top is above its base)."""
+
 TABLE_GEOM_GROUP = 1
 """Geom group of the table: visible in twin renders, hidden in layers composited over real video."""
 
@@ -116,6 +121,8 @@ def build_spec(config: SceneConfig) -> tuple[mujoco.MjSpec, RobotSpec, str]:
         rgba=list(config.table_rgba),
         friction=[1.0, 0.005, 0.0001],
         group=TABLE_GEOM_GROUP,
+        contype=TABLE_COLLISION_BIT,
+        conaffinity=TABLE_COLLISION_BIT,
     )
 
     robot_model = robot.build()
@@ -132,8 +139,15 @@ def build_spec(config: SceneConfig) -> tuple[mujoco.MjSpec, RobotSpec, str]:
         camera.resolution = [calibration.width, calibration.height]
         camera.focal_pixel = [calibration.K[0, 0], calibration.K[1, 1]]
         camera.principal_pixel = _principal_offset_px(calibration)
+    for body_name in robot.finger_bodies + robot.gripper_bodies:
+        for geom in spec.body(ROBOT_PREFIX + body_name).geoms:
+            if geom.contype or geom.conaffinity:
+                geom.contype, geom.conaffinity = 1 | TABLE_COLLISION_BIT, 1 | TABLE_COLLISION_BIT
     for placed in config.objects:
-        placed.obj.add_to(spec, placed.role, np.asarray(placed.position, dtype=float), placed.yaw_rad)  # type: ignore[attr-defined]
+        body = placed.obj.add_to(spec, placed.role, np.asarray(placed.position, dtype=float), placed.yaw_rad)  # type: ignore[attr-defined]
+        for geom in body.find_all(mujoco.mjtObj.mjOBJ_GEOM):
+            if geom.contype or geom.conaffinity:
+                geom.contype, geom.conaffinity = 1 | TABLE_COLLISION_BIT, 1 | TABLE_COLLISION_BIT
     return spec, robot, root_name
 
 
@@ -173,6 +187,13 @@ class Scene:
             role: model.body(role).id for role in (OBJECT_BODY, CONTAINER_BODY) if _has_body(model, role)
         }
         self._geom_label = self._geom_labels()
+        self._robot_limited_joints = [
+            j
+            for j in range(model.njnt)
+            if model.jnt_limited[j]
+            and int(model.jnt_bodyid[j]) in self.robot_body_ids
+            and int(model.jnt_type[j]) in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
+        ]
         self._renderers: dict[tuple[str, str], mujoco.Renderer] = {}
         self.reset()
 
@@ -196,6 +217,11 @@ class Scene:
     def reset(self, arm_qpos: np.ndarray | None = None, gripper_closure: float = 0.0) -> None:
         """Reset physics; pose the arm at ``arm_qpos`` (rad; default the robot's home) and hold it."""
         mujoco.mj_resetData(self.model, self.data)
+        # Some models' default joint values lie outside their limits (the WidowX fingers' 0 puts
+        # them through each other): start every limited robot joint inside its range.
+        for joint in self._robot_limited_joints:
+            adr = self.model.jnt_qposadr[joint]
+            self.data.qpos[adr] = np.clip(self.data.qpos[adr], *self.model.jnt_range[joint])
         qpos = np.asarray(self.robot.home_qpos if arm_qpos is None else arm_qpos, dtype=float)
         self.data.qpos[self.arm_qpos_adr] = qpos
         self.set_arm_target(qpos)
