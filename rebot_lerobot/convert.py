@@ -24,29 +24,11 @@ from tqdm import tqdm
 
 from rebot_lerobot.errors import EpisodeError, PushError, RebotError
 from rebot_lerobot.sinks.lerobot import LeRobotSink, VideoSettings, WriteMode, push_dataset
+from rebot_lerobot.sources.auto import open_source
 from rebot_lerobot.sources.base import EpisodeSource, parse_episode_selection
 
 SOURCE_KINDS = ("samples", "rlds", "lerobot")
 PRESETS = ("bridge", "droid")
-
-
-def open_source(
-    kind: str, path: str, preset: str = "bridge", episodes: Sequence[int] | None = None, split: str = "train"
-) -> EpisodeSource:
-    """Build the source of ``kind`` (``samples``, ``rlds`` or ``lerobot``) for ``path``."""
-    if kind == "samples":
-        from rebot_lerobot.sources.samples import SamplesSource
-
-        return SamplesSource(path, preset, episodes)
-    if kind == "rlds":
-        from rebot_lerobot.sources.rlds import RLDSSource
-
-        return RLDSSource(path, preset, split=split, episodes=episodes)
-    if kind == "lerobot":
-        from rebot_lerobot.sources.lerobot import LeRobotSource
-
-        return LeRobotSource(path, episodes)
-    raise RebotError(f"unknown source kind {kind!r}; known: {', '.join(SOURCE_KINDS)}")
 
 
 @dataclass
@@ -157,7 +139,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("kind", choices=SOURCE_KINDS, help="source format")
     parser.add_argument("src", help="source folder (or Hub repo id for 'lerobot')")
-    parser.add_argument("--preset", choices=PRESETS, default="bridge", help="feature layout (samples, rlds)")
+    parser.add_argument(
+        "--preset",
+        choices=PRESETS,
+        default=None,
+        help="feature layout (samples, rlds); default: droid if the path says so, else bridge",
+    )
     parser.add_argument("--out", required=True, type=Path, help="output dataset folder")
     parser.add_argument("--repo-id", default=None, help="dataset repo id (default local/<out name>)")
     group = parser.add_mutually_exclusive_group()
@@ -181,7 +168,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     mode: WriteMode = "overwrite" if args.overwrite else "resume" if args.resume else "new"
     try:
-        source = open_source(args.kind, args.src, args.preset, parse_episode_selection(args.episodes), args.split)
+        source = open_source(args.src, args.kind, args.preset, parse_episode_selection(args.episodes), args.split)
         summary = convert(
             source,
             args.out,

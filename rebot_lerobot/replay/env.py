@@ -20,7 +20,7 @@ the object), ``is_success`` (object held and lifted at least 1 cm, latched).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import mujoco
@@ -169,14 +169,14 @@ class ReplayEnv(gym.Env):
         render_mode: Only ``"rgb_array"``.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 5}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 5}
 
     def __init__(
         self,
         episode: Episode | None = None,
         dataset: str | None = None,
         episode_index: int = 0,
-        object: object = "green_cube",  # noqa: A002 - the paper's word for it
+        object: object = "green_cube",
         container: object = None,
         cameras: dict[str, CameraCalibration] | None = None,
         tracking: str = "action",

@@ -94,10 +94,17 @@ def _enable_gravity_compensation(spec: mujoco.MjSpec) -> None:
         body.gravcomp = 1.0
 
 
+SITE_GROUP = 4
+"""Group of the sites this module adds: hidden in renders (MuJoCo shows groups 0-2 by default)."""
+
 WIDOWX_ARM_KP = 5000.0
 """Arm position gain (N m / rad)."""
 WIDOWX_ARM_KD = 100.0
 """Arm damping (N m s / rad)."""
+WIDOWX_GRIPPER_KP = 2000.0
+"""Finger position gain (N / m)."""
+FINGER_FRICTION = 1.5
+"""Sliding friction of the finger geoms (rubber pads)."""
 WIDOWX_EE_OFFSET_M = 0.093575
 """``ee_gripper_link`` ahead of ``gripper_link`` in the interbotix WidowX 250s description (m)."""
 WIDOWX_EE_QUAT_WXYZ = (0.0, np.sqrt(0.5), 0.0, np.sqrt(0.5))
@@ -107,9 +114,18 @@ WIDOWX_EE_QUAT_WXYZ = (0.0, np.sqrt(0.5), 0.0, np.sqrt(0.5))
 def _build_widowx() -> mujoco.MjSpec:
     spec = _menagerie_spec("trossen_wx250s", "wx250s")
     gripper = spec.body("wx250s/gripper_link")
-    gripper.add_site(name="ee", pos=[WIDOWX_EE_OFFSET_M, 0, 0], quat=list(WIDOWX_EE_QUAT_WXYZ), size=[0.004] * 3)
+    gripper.add_site(
+        name="ee", pos=[WIDOWX_EE_OFFSET_M, 0, 0], quat=list(WIDOWX_EE_QUAT_WXYZ), size=[0.004] * 3, group=SITE_GROUP
+    )
     # Finger pads (the collision spheres) sit 42 mm into the 66 mm-offset finger links.
-    gripper.add_site(name="tcp", pos=[0.066 + 0.042, 0, 0], size=[0.004] * 3)
+    gripper.add_site(name="tcp", pos=[0.066 + 0.042, 0, 0], size=[0.004] * 3, group=SITE_GROUP)
+    for geom in spec.body("wx250s/left_finger_link").geoms + spec.body("wx250s/right_finger_link").geoms:
+        geom.friction = [FINGER_FRICTION, 0.005, 0.0001]
+    gripper_actuator = spec.actuator("gripper")
+    # Menagerie's kp=200 squeezes with about 2 N: carrots and spoons slid out of replays. The real
+    # gripper's servo holds such objects, so grip with about 10x that (still under the 35 N limit).
+    gripper_actuator.gainprm[0] = WIDOWX_GRIPPER_KP
+    gripper_actuator.biasprm[1] = -WIDOWX_GRIPPER_KP
     for actuator in spec.actuators:
         if actuator.name != "gripper":
             # Much stiffer than menagerie's kp=50 (with its 0.1 kg m^2 armature) so the replayed arm
@@ -134,12 +150,14 @@ def _build_panda_robotiq() -> mujoco.MjSpec:
     spec = _menagerie_spec("franka_emika_panda", "panda_nohand")
     gripper = _menagerie_spec("robotiq_2f85", "2f85")
     link7 = spec.body("link7")
-    link7.add_site(name="ee", pos=list(PANDA_HAND_POS), quat=list(DROID_EE_QUAT_WXYZ), size=[0.004] * 3)
+    link7.add_site(
+        name="ee", pos=list(PANDA_HAND_POS), quat=list(DROID_EE_QUAT_WXYZ), size=[0.004] * 3, group=SITE_GROUP
+    )
     # The 2F-85 model asks for elliptic friction cones (better for grasping); match it so attach agrees.
     spec.option.cone = gripper.option.cone
     spec.attach(gripper, prefix="gripper/", site=spec.site("attachment_site"))
     pinch = spec.site("gripper/pinch")
-    pinch.parent.add_site(name="tcp", pos=list(pinch.pos), quat=list(pinch.quat), size=[0.004] * 3)
+    pinch.parent.add_site(name="tcp", pos=list(pinch.pos), quat=list(pinch.quat), size=[0.004] * 3, group=SITE_GROUP)
     _enable_gravity_compensation(spec)
     return spec
 
