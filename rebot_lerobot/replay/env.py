@@ -165,6 +165,8 @@ class ReplayEnv(gym.Env):
         binarize_gripper: Close fully whenever the commanded closure exceeds 0.3: the new object may
             be smaller than the real one, and a closure calibrated to the old width would not grip it.
         randomize_object: On reset, jitter the object's yaw (+-15 deg) and position (+-5 mm) from the seed.
+        object_offset_m: Shift (x, y) of the object from the grasp point, metres (robustness studies;
+            a 10 cm shift must make validation reject the replay).
         validation: Thresholds for :meth:`replay`.
         render_mode: Only ``"rgb_array"``.
     """
@@ -186,6 +188,7 @@ class ReplayEnv(gym.Env):
         table_height_m: float | None = None,
         binarize_gripper: bool = True,
         randomize_object: bool = False,
+        object_offset_m: tuple[float, float] = (0.0, 0.0),
         validation: ValidationConfig | None = None,
         render_mode: str | None = "rgb_array",
     ) -> None:
@@ -226,7 +229,7 @@ class ReplayEnv(gym.Env):
         self.plan = plan_replay(episode, table_height_m)
         placed = []
         if self.object is not None and self.plan.grasp_position_m is not None:
-            position = np.array([*self.plan.grasp_position_m[:2], self.plan.table_height_m])
+            position = np.array([*(self.plan.grasp_position_m[:2] + object_offset_m), self.plan.table_height_m])
             placed.append(PlacedObject(self.object, position, self.plan.object_yaw_rad, OBJECT_BODY))
         if self.container is not None and self.plan.release_position_m is not None:
             position = np.array([*self.plan.release_position_m[:2], self.plan.table_height_m])

@@ -1,0 +1,63 @@
+"""Scene assembly and rendering: the MuJoCo camera matches the pinhole model, masks are right."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rebot_lerobot.twin.camera import CameraCalibration, camera_preset, look_at_camera
+from rebot_lerobot.twin.objects import parse_primitive
+from rebot_lerobot.twin.scene import PlacedObject, Scene, SceneConfig
+
+
+def test_rendered_object_lands_where_the_pinhole_model_projects_it() -> None:
+    # off-centre principal point and fx != fy, the cases a naive fovy camera gets wrong
+    camera = look_at_camera(np.array([0.3, -0.5, 0.5]), np.array([0.3, 0.0, 0.0]), 320, 240, 50.0)
+    camera = CameraCalibration(
+        320,
+        240,
+        camera.K @ np.diag([1.05, 1.0, 1.0]) + np.array([[0, 0, 12.0], [0, 0, -9.0], [0, 0, 0]]),
+        camera.T_world_from_camera,
+    )
+    cube = parse_primitive("cube:0.02")
+    positions = [np.array([0.25, -0.05, 0.0]), np.array([0.35, 0.08, 0.0])]
+    for position in positions:
+        scene = Scene(
+            SceneConfig("widowx_250s", {"cam": camera}, table_height_m=0.0, objects=[PlacedObject(cube, position)])
+        )
+        layer = scene.render("cam")
+        ys, xs = np.nonzero(layer["object_mask"])
+        centre = position + np.array([0, 0, 0.01])
+        expected = camera.project(centre[None])[0]
+        assert np.hypot(xs.mean() - expected[0], ys.mean() - expected[1]) < 1.0
+        scene.close()
+
+
+def test_masks_and_hidden_table_and_depth() -> None:
+    camera = camera_preset("simplerenv_bridge").scaled(160, 120)
+    scene = Scene(
+        SceneConfig(
+            "widowx_250s",
+            {"image_0": camera},
+            table_height_m=0.0,
+            objects=[PlacedObject(parse_primitive("cube:0.04"), np.array([0.3, 0.0, 0.0]))],
+        )
+    )
+    full = scene.render("image_0", depth=True)
+    bare = scene.render("image_0", hide_table=True)
+    assert full["robot_mask"].sum() > 50 and full["object_mask"].sum() > 10
+    assert not (full["robot_mask"] & full["object_mask"]).any()
+    background = ~(full["robot_mask"] | full["object_mask"])
+    assert np.abs(full["rgb"][background].astype(int) - bare["rgb"][background].astype(int)).mean() > 5
+    assert np.isfinite(full["depth"]).all() and 0.1 < np.median(full["depth"]) < 2.0
+    scene.close()
+
+
+def test_renderers_are_reused() -> None:
+    camera = camera_preset("simplerenv_bridge").scaled(160, 120)
+    scene = Scene(SceneConfig("widowx_250s", {"image_0": camera}))
+    scene.render("image_0")
+    first = dict(scene._renderers)
+    for _ in range(3):
+        scene.render("image_0")
+    assert scene._renderers == first
+    scene.close()
