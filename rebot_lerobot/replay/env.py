@@ -58,8 +58,10 @@ def default_cameras(episode: Episode) -> dict[str, CameraCalibration]:
     if episode.robot_type == "widowx_250s":
         name = next(iter(episode.cameras), "image_0")
         return {name: camera_preset("simplerenv_bridge")}
-    names = [n for n in episode.cameras if not n.startswith("wrist")] or ["exterior_1_left"]
-    return {names[0]: camera_preset("droid_exterior")}
+    # DROID: the two exterior cameras get generic guesses until registered; the wrist camera moves
+    # with the gripper and has no preset.
+    exterior = [n for n in episode.cameras if not n.startswith("wrist")] or ["exterior_1_left"]
+    return {name: camera_preset(f"droid_exterior_{1 + i % 2}") for i, name in enumerate(exterior)}
 
 
 @dataclass

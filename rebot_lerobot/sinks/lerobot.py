@@ -295,10 +295,23 @@ class LeRobotSink:
         """Whether the episode at position ``order`` was already written (by this or an earlier run)."""
         return self.already_complete or (self.shard_dir(order) / SHARD_MARKER).is_file()
 
+    def is_done(self, order: int) -> bool:
+        """Finished, or recorded as skipped (a rejected replay): a resumed run need not redo it."""
+        return self.is_finished(order) or (self.shards_dir / f"{order:08d}.skipped.json").is_file()
+
+    def mark_skipped(self, order: int, record: Mapping[str, object]) -> None:
+        """Record that position ``order`` produced no episode (and why), for resume and reports."""
+        _write_json_atomic(self.shards_dir / f"{order:08d}.skipped.json", {"order": order, **dict(record)})
+
+    def skipped_records(self) -> list[dict]:
+        if not self.shards_dir.is_dir():
+            return []
+        return [json.loads(p.read_text()) for p in sorted(self.shards_dir.glob("*.skipped.json"))]
+
     def finished_orders(self) -> list[int]:
         if not self.shards_dir.is_dir():
             return []
-        return sorted(int(p.name) for p in self.shards_dir.iterdir() if (p / SHARD_MARKER).is_file())
+        return sorted(int(p.name) for p in self.shards_dir.iterdir() if p.is_dir() and (p / SHARD_MARKER).is_file())
 
     def _ensure_spec(self, episode: Episode) -> DatasetSpec:
         if self.spec is None:

@@ -174,10 +174,10 @@ def look_at_camera(
 
 
 def camera_preset(name: str) -> CameraCalibration:
-    """A built-in camera: ``"simplerenv_bridge"`` (Bridge third-person view) or ``"droid_exterior"``.
+    """A built-in camera: ``"simplerenv_bridge"`` (Bridge third-person view) or ``"droid_exterior_{1,2}"``.
 
-    ``droid_exterior`` is a generic guess (a camera 1 m in front-left of the Panda, looking at its
-    workspace), a starting point for registration, not a calibration.
+    The DROID presets are generic guesses (cameras about 1 m to the left / right of the Panda, looking
+    at its workspace), starting points for registration, not calibrations.
     """
     if name == "simplerenv_bridge":
         camera = CameraCalibration.from_sapien_pose(
@@ -187,9 +187,13 @@ def camera_preset(name: str) -> CameraCalibration:
             640,
             480,
         )
-    elif name == "droid_exterior":
+    elif name in ("droid_exterior", "droid_exterior_1"):
         camera = look_at_camera(np.array([0.45, 0.75, 0.55]), np.array([0.5, 0.0, 0.1]), 320, 192, 55.0)
+    elif name == "droid_exterior_2":
+        camera = look_at_camera(np.array([0.45, -0.75, 0.55]), np.array([0.5, 0.0, 0.1]), 320, 192, 55.0)
     else:
-        raise CameraError(f"unknown camera preset {name!r}; known: simplerenv_bridge, droid_exterior")
+        raise CameraError(
+            f"unknown camera preset {name!r}; known: simplerenv_bridge, droid_exterior_1, droid_exterior_2"
+        )
     camera.extra["preset"] = name
     return camera

@@ -1,0 +1,546 @@
+"""The ReBot pipeline for one source episode, and a whole dataset run.
+
+Per source episode (the unit of work, so runs shard by episode across processes or Ray tasks):
+
+1. decode the real frames of every camera once;
+2. plan the twin (tracking, grasp, table, placement) and render the robot-only twin once, which
+   guides segmentation;
+3. compute the real background once per camera (cached on disk, shared by every variant);
+4. for each of K variants (object, container, seed): replay -> validate -> composite every camera
+   from the same sim state -> rewrite the instruction -> write the episode (real actions and state).
+
+Rejected replays are counted by reason and skipped. Memory holds one episode at a time.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import time
+from collections import Counter
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from rebot_lerobot.episode import Episode, Provenance
+from rebot_lerobot.errors import RebotError
+from rebot_lerobot.frames import ArrayFrames
+from rebot_lerobot.replay.env import ReplayEnv, ReplayResult, default_cameras, plan_replay
+from rebot_lerobot.sinks.lerobot import LeRobotSink, VideoSettings
+from rebot_lerobot.sources.base import EpisodeSource
+from rebot_lerobot.synth.composite import CompositeConfig, ShadowBlob, appearance_gain, composite_frame
+from rebot_lerobot.synth.instruction import rewrite_instruction
+from rebot_lerobot.twin.camera import CameraCalibration
+
+logger = logging.getLogger(__name__)
+
+
+class PipelineError(RebotError, RuntimeError):
+    """A synthesis run cannot go on (bad configuration, nothing accepted)."""
+
+
+@dataclass
+class SynthConfig:
+    """Everything a synthesis run needs; ``python -m rebot_lerobot.push`` fills it from flags or a file.
+
+    Attributes:
+        source: Hub repo id, local LeRobot folder, RLDS folder or raw sample folder.
+        objects: New objects (library names, primitive specs, mesh paths).
+        out: Output dataset folder.
+        containers: Containers placed at the release point (cycled over variants); empty = none.
+        per_episode: Variants K per source episode.
+        episodes: Episode selection ("0:10", "3", "0,2"); ``None`` = all.
+        preset: ``bridge`` / ``droid`` for RLDS and sample sources (guessed from the path).
+        repo_id: Dataset repo id (default ``local/<out name>``).
+        push: Upload to the Hub at the end.
+        private: Create the Hub repo as private.
+        workers: Local worker processes (episodes are independent).
+        mode: ``new``, ``overwrite`` or ``resume``.
+        seed: Base seed; every variant's seed derives from it, the episode and the variant index.
+        report: Folder for the HTML report (``None`` = no report).
+        tracking: ``state`` (twin follows the recorded states: aligned with the real video) or
+            ``action`` (integrates the recorded actions, as a policy would).
+        background: ``inpaint`` (remove robot and object from the real video) or ``none`` (use the
+            real frames as they are; only for debugging).
+        background_cache: Folder of cached backgrounds (default ``<out>.rebot-cache``).
+        calibration: Folder of ``camera.json`` files from ``rebot_lerobot.calibrate``
+            (``<dir>/<camera>.json`` or ``<dir>/<episode>/<camera>/camera.json``).
+        keep_uncomposited: Keep cameras that cannot be composited (no calibration, e.g. a wrist
+            camera) with their real frames; by default they are left out, since their real frames
+            would still show the original object.
+        shadow_strength: Contact shadow darkness, 0 = off.
+        appearance_match: Match the sim layer's colours to the real robot's.
+        vcodec: Video codec of the output.
+        crf: Video quality (``None``: lerobot's default, lower for small frames).
+    """
+
+    source: str
+    objects: list[str]
+    out: str
+    containers: list[str] = field(default_factory=list)
+    per_episode: int = 1
+    episodes: str | None = None
+    preset: str | None = None
+    repo_id: str | None = None
+    push: bool = False
+    private: bool = False
+    workers: int = 1
+    mode: str = "new"
+    seed: int = 0
+    report: str | None = None
+    tracking: str = "state"
+    background: str = "inpaint"
+    background_cache: str | None = None
+    calibration: str | None = None
+    keep_uncomposited: bool = False
+    shadow_strength: float = 0.25
+    appearance_match: bool = False
+    vcodec: str = "libsvtav1"
+    crf: int | None = None
+
+    def __post_init__(self) -> None:
+        if isinstance(self.objects, str):
+            self.objects = [o.strip() for o in self.objects.split(",") if o.strip()]
+        if isinstance(self.containers, str):
+            self.containers = [c.strip() for c in self.containers.split(",") if c.strip()]
+        if not self.objects:
+            raise PipelineError("no objects given: pass --objects carrot,green_cube,...")
+        if self.per_episode < 1:
+            raise PipelineError(f"per_episode must be >= 1, got {self.per_episode}")
+        if self.workers < 1:
+            raise PipelineError(f"workers must be >= 1, got {self.workers}")
+        for name, value, allowed in (
+            ("mode", self.mode, ("new", "overwrite", "resume")),
+            ("tracking", self.tracking, ("state", "action")),
+            ("background", self.background, ("inpaint", "none")),
+        ):
+            if value not in allowed:
+                raise PipelineError(f"{name} must be one of {allowed}, got {value!r}")
+
+    @classmethod
+    def from_file(cls, path: str | Path, **overrides: object) -> SynthConfig:
+        """Load a YAML or JSON file holding the same fields, then apply ``overrides``."""
+        import yaml
+
+        path = Path(path)
+        try:
+            data = yaml.safe_load(path.read_text()) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            raise PipelineError(f"cannot read config {path}: {exc}") from exc
+        unknown = set(data) - set(cls.__dataclass_fields__)
+        if unknown:
+            raise PipelineError(f"config {path}: unknown field(s) {sorted(unknown)}")
+        return cls(**{**data, **{k: v for k, v in overrides.items() if v is not None}})
+
+    def run_info(self) -> dict[str, object]:
+        """What defines the run's output (resume refuses a staging folder made with other values)."""
+        keys = ("source", "objects", "containers", "per_episode", "episodes", "seed", "tracking", "background")
+        return {k: getattr(self, k) for k in keys}
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One synthetic episode to make from a source episode."""
+
+    index: int
+    object: str
+    container: str | None
+    seed: int
+
+
+def variants_for(config: SynthConfig, episode_index: int) -> list[Variant]:
+    """The K variants of a source episode: objects (and containers) cycled, seeds derived."""
+    out = []
+    for k in range(config.per_episode):
+        position = episode_index * config.per_episode + k
+        obj = config.objects[position % len(config.objects)]
+        container = config.containers[position % len(config.containers)] if config.containers else None
+        digest = hashlib.sha256(f"{config.seed}/{episode_index}/{k}".encode()).digest()
+        out.append(Variant(k, obj, container, int.from_bytes(digest[:4], "little")))
+    return out
+
+
+@dataclass
+class EpisodeOutcome:
+    """What happened to one source episode: accepted variants written, rejections by reason."""
+
+    episode_id: str
+    episode_index: int
+    written: int = 0
+    frames: int = 0
+    rejected: Counter = field(default_factory=Counter)
+    skipped: str | None = None
+    seconds: float = 0.0
+    report: dict[str, object] = field(default_factory=dict)
+
+
+def resolve_cameras(episode: Episode, calibration_dir: str | None) -> dict[str, CameraCalibration]:
+    """Calibrations per camera: the episode's own, then ``calibration_dir``, then robot presets."""
+    cameras = default_cameras(episode)
+    if calibration_dir is None:
+        return cameras
+    root = Path(calibration_dir)
+    safe_id = episode.episode_id.replace("/", "_")
+    for camera in episode.cameras:
+        for candidate in (root / safe_id / camera / "camera.json", root / f"{camera}.json", root / "camera.json"):
+            if candidate.is_file():
+                cameras[camera] = CameraCalibration.load(candidate)
+                break
+    return cameras
+
+
+def _fit_calibration(calibration: CameraCalibration, height: int, width: int) -> CameraCalibration:
+    return (
+        calibration if (calibration.width, calibration.height) == (width, height) else calibration.scaled(width, height)
+    )
+
+
+@dataclass
+class TwinRender:
+    """The robot-only twin of an episode: its replay and the robot mask per camera and frame."""
+
+    result: ReplayResult
+    robot_masks: dict[str, np.ndarray]
+
+
+def render_robot_twin(episode: Episode, cameras: dict[str, CameraCalibration], tracking: str) -> TwinRender:
+    """Replay without an object, keeping the robot masks per camera (they guide segmentation)."""
+    env = ReplayEnv(episode, object=None, cameras=cameras, tracking=tracking, obs_mode="state")
+    masks: dict[str, list[np.ndarray]] = {name: [] for name in cameras}
+
+    def keep(t: int, observation: dict) -> None:
+        for name in cameras:
+            masks[name].append(env.scene.render(name, hide_table=True)["robot_mask"])
+
+    result = env.replay(frame_callback=keep)
+    env.close()
+    return TwinRender(result, {name: np.stack(m) for name, m in masks.items()})
+
+
+def compute_backgrounds(
+    episode: Episode,
+    real: dict[str, np.ndarray],
+    cameras: dict[str, CameraCalibration],
+    twin: TwinRender,
+    cache_dir: Path | None,
+) -> dict[str, np.ndarray]:
+    """The real background per camera (robot and original object removed), cached per episode."""
+    from rebot_lerobot.background.cache import BackgroundCache, BackgroundStage
+    from rebot_lerobot.background.segment import SegmentHints, TwinGuidedSegmenter
+
+    stage = BackgroundStage(segmenter=TwinGuidedSegmenter(), cache=BackgroundCache(cache_dir) if cache_dir else None)
+    events = twin.result.plan.events
+    out = {}
+    for name, frames in real.items():
+        calibration = cameras[name]
+        track = calibration.project(twin.result.grasp_center_m)
+        point = None
+        if events.t_grasp is not None and np.isfinite(track[events.t_grasp]).all():
+            point = (float(track[events.t_grasp, 0]), float(track[events.t_grasp, 1]))
+        hints = SegmentHints(
+            robot_masks=twin.robot_masks[name],
+            object_point=point,
+            object_frame=events.t_grasp or 0,
+            grasp_frame=events.t_grasp,
+            release_frame=events.t_release,
+            gripper_track=track,
+        )
+        out[name] = stage.run(frames, episode.episode_id, name, hints).background
+    return out
+
+
+def _shadow(
+    calibration: CameraCalibration, center: np.ndarray, size_m: np.ndarray, table_z: float
+) -> ShadowBlob | None:
+    height = float(center[2] - table_z)
+    footprint = np.array([center[0], center[1], table_z])
+    uv = calibration.project(footprint[None])[0]
+    if not np.isfinite(uv).all():
+        return None
+    camera_z = float(np.linalg.inv(calibration.T_world_from_camera)[2] @ np.append(footprint, 1.0))
+    radius_px = 0.5 * float(max(size_m[0], size_m[1])) * calibration.K[0, 0] / max(camera_z, 1e-3)
+    return ShadowBlob((float(uv[0]), float(uv[1])), (radius_px, 0.45 * radius_px), float(np.exp(-height / 0.08)))
+
+
+def synthesize_variant(
+    episode: Episode,
+    variant: Variant,
+    cameras: dict[str, CameraCalibration],
+    backgrounds: dict[str, np.ndarray],
+    real: dict[str, np.ndarray],
+    config: SynthConfig,
+    extra_cameras: dict[str, np.ndarray] | None = None,
+) -> tuple[Episode | None, ReplayResult, dict[str, object]]:
+    """Replay one variant; when accepted, composite every camera and build the synthetic episode."""
+    env = ReplayEnv(
+        episode, object=variant.object, container=variant.container, cameras=cameras, tracking=config.tracking,
+        obs_mode="state", randomize_object=True,
+    )  # fmt: skip
+    layers: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {name: [] for name in cameras}
+    object_centers: list[np.ndarray] = []
+
+    def keep(t: int, observation: dict) -> None:
+        for name in cameras:
+            layer = env.scene.render(name, hide_table=True)
+            mask = layer["robot_mask"] | layer["object_mask"] | layer["container_mask"]
+            layers[name].append((layer["rgb"], mask, layer["object_mask"]))
+        center = env.object_center()
+        object_centers.append(center if center is not None else np.full(3, np.nan))
+
+    result = env.replay(seed=variant.seed, frame_callback=keep)
+    obj, container = env.object, env.container
+    table_z = env.plan.table_height_m
+    env.close()
+    validation = result.validation
+    rewrite = rewrite_instruction(
+        episode.instruction,
+        obj.phrase,
+        container.phrase if container is not None else None,  # type: ignore[attr-defined]
+    )
+    metadata: dict[str, object] = {
+        "source_episode_id": episode.episode_id,
+        "variant": variant.index,
+        "object": variant.object,
+        "object_phrase": obj.phrase,  # type: ignore[attr-defined]
+        "container": variant.container,
+        "seed": variant.seed,
+        "tracking": config.tracking,
+        "validation": validation.to_json() if validation else None,
+        "instruction": rewrite.to_json(),
+        "cameras": {name: c.to_json() for name, c in cameras.items()},
+    }
+    if validation is None or not validation.accepted:
+        return None, result, metadata
+    composited: dict[str, ArrayFrames] = {}
+    for name, frames in layers.items():
+        calibration = cameras[name]
+        config_c = CompositeConfig(shadow_strength=config.shadow_strength)
+        if config.appearance_match:
+            rgb0, mask0, _ = frames[0]
+            gain = appearance_gain(rgb0, mask0 & ~frames[0][2], real[name][0], mask0 & ~frames[0][2])
+            config_c = CompositeConfig(shadow_strength=config.shadow_strength, colour_gain=tuple(gain))
+        out = np.empty_like(real[name])
+        for t, (rgb, mask, _object_mask) in enumerate(frames):
+            shadow = _shadow(calibration, object_centers[t], np.asarray(obj.size_m), table_z)  # type: ignore[attr-defined]
+            out[t] = composite_frame(backgrounds[name][t], rgb, mask, shadow, config_c)
+        composited[name] = ArrayFrames(out)
+    for name, frames in (extra_cameras or {}).items():
+        composited[name] = ArrayFrames(frames)
+    synthetic = Episode(
+        episode_id=f"{episode.episode_id}/rebot_{variant.index}_{variant.object}",
+        cameras=composited,  # type: ignore[arg-type]
+        action=episode.action,
+        state=episode.state,
+        gripper=episode.gripper,
+        instruction=rewrite.text,
+        fps=episode.fps,
+        robot_type=episode.robot_type,
+        provenance=Provenance(episode.provenance.source, episode.provenance.episode_index, "synthetic", metadata),
+        action_names=episode.action_names,
+        state_names=episode.state_names,
+        ee_pose=episode.ee_pose,
+        joint_positions=episode.joint_positions,
+    )
+    return synthetic, result, metadata
+
+
+def process_episode(
+    source: EpisodeSource, index: int, position: int, config: SynthConfig, sink: LeRobotSink,
+    report_dir: Path | None = None,
+) -> EpisodeOutcome:  # fmt: skip
+    """Run the pipeline for one source episode and write its accepted variants to ``sink``."""
+    started = time.perf_counter()
+    episode = source.load(index)
+    outcome = EpisodeOutcome(episode.episode_id, index)
+    variants = variants_for(config, position)
+    if all(sink.is_done(position * config.per_episode + v.index) for v in variants):
+        outcome.skipped = "already written"
+        return outcome
+    cameras_all = resolve_cameras(episode, config.calibration)
+    cameras = {name: _fit_calibration(c, episode.cameras[name].height, episode.cameras[name].width)
+               for name, c in cameras_all.items() if name in episode.cameras}  # fmt: skip
+    plan = plan_replay(episode)
+    if plan.events.t_grasp is None:
+        reason = plan.events.reason or "no grasp"
+        outcome.rejected[_reason_class(reason)] += len(variants)
+        for variant in variants:
+            sink.mark_skipped(
+                position * config.per_episode + variant.index, {"episode_id": episode.episode_id, "reason": reason}
+            )
+        outcome.seconds = time.perf_counter() - started
+        return outcome
+    real = {name: np.stack(list(episode.cameras[name])) for name in cameras}
+    extra = {}
+    if config.keep_uncomposited:
+        extra = {name: np.stack(list(f)) for name, f in episode.cameras.items() if name not in cameras}
+    twin = render_robot_twin(episode, cameras, config.tracking)
+    if config.background == "inpaint":
+        cache_dir = Path(config.background_cache) if config.background_cache else Path(config.out + ".rebot-cache")
+        backgrounds = compute_backgrounds(episode, real, cameras, twin, cache_dir / "backgrounds")
+    else:
+        backgrounds = real
+    outcome.report = {"episode_id": episode.episode_id, "instruction": episode.instruction, "variants": []}
+    for variant in variants:
+        order = position * config.per_episode + variant.index
+        if sink.is_done(order):
+            continue
+        synthetic, result, metadata = synthesize_variant(episode, variant, cameras, backgrounds, real, config, extra)
+        entry = {"variant": variant.index, "object": variant.object, "container": variant.container, **metadata}
+        if synthetic is None:
+            reason = result.validation.reason if result.validation else "no object"
+            outcome.rejected[_reason_class(reason)] += 1
+            sink.mark_skipped(order, {"episode_id": episode.episode_id, "reason": reason, **metadata})
+            entry["accepted"] = False
+        else:
+            outcome.frames += sink.write(synthetic, order, metadata)
+            outcome.written += 1
+            entry["accepted"] = True
+        if report_dir is not None:
+            from rebot_lerobot.report import save_variant_assets
+
+            entry["assets"] = save_variant_assets(report_dir, episode, real, backgrounds, synthetic, result, variant)
+        outcome.report["variants"].append(entry)  # type: ignore[union-attr]
+    outcome.seconds = time.perf_counter() - started
+    return outcome
+
+
+def _reason_class(reason: str) -> str:
+    """Group rejection reasons for the summary: "object left the gripper at frame 12 (...)" -> its first part."""
+    return reason.split(" at frame")[0].split(" (")[0]
+
+
+@dataclass
+class RunSummary:
+    """The result of a synthesis run."""
+
+    out: Path | None
+    episodes_read: int = 0
+    synthesized: int = 0
+    rejected: Counter = field(default_factory=Counter)
+    frames: int = 0
+    seconds: float = 0.0
+    resumed: int = 0
+    outcomes: list[EpisodeOutcome] = field(default_factory=list)
+
+    def line(self) -> str:
+        rejected = ", ".join(f"{reason}: {count}" for reason, count in self.rejected.most_common()) or "none"
+        rate = self.frames / self.seconds if self.seconds > 0 else 0.0
+        where = str(self.out) if self.out else "no dataset written"
+        return (
+            f"episodes read {self.episodes_read}, synthesized {self.synthesized}, "
+            f"rejected {sum(self.rejected.values())} ({rejected}), frames {self.frames}, "
+            f"{self.seconds:.1f} s ({rate:.2f} frames/s) -> {where}"
+        )
+
+    def to_json(self) -> dict[str, object]:
+        return {
+            "out": str(self.out) if self.out else None,
+            "episodes_read": self.episodes_read,
+            "synthesized": self.synthesized,
+            "rejected": dict(self.rejected),
+            "frames": self.frames,
+            "seconds": round(self.seconds, 2),
+        }
+
+
+def _worker(args: tuple[SynthConfig, list[tuple[int, int]], str | None]) -> list[EpisodeOutcome]:
+    """Worker process: open the source and the shared staging folder, process some episodes."""
+    config, jobs, report_dir = args
+    from rebot_lerobot.sources.auto import open_source
+
+    source = open_source(config.source, preset=config.preset)
+    sink = LeRobotSink(config.out, repo_id=config.repo_id, mode="resume", run_info=config.run_info(),
+                       video=VideoSettings(config.vcodec, config.crf))  # fmt: skip
+    report = Path(report_dir) if report_dir else None
+    return [process_episode(source, index, position, config, sink, report) for position, index in jobs]
+
+
+def run(
+    config: SynthConfig, progress: bool = True, on_episode: Callable[[EpisodeOutcome], None] | None = None
+) -> RunSummary:
+    """Synthesize a dataset: every selected source episode, K variants each, written atomically.
+
+    Returns:
+        The run summary. ``summary.out`` is ``None`` when every replay was rejected (no dataset is
+        written then: an empty dataset would load but train nothing).
+    """
+    from tqdm import tqdm
+
+    from rebot_lerobot.sources.auto import open_source
+    from rebot_lerobot.sources.base import parse_episode_selection
+
+    started = time.perf_counter()
+    source = open_source(config.source, preset=config.preset, episodes=parse_episode_selection(config.episodes))
+    indices = source.episode_indices()
+    sink = LeRobotSink(config.out, repo_id=config.repo_id, mode=config.mode,  # type: ignore[arg-type]
+                       video=VideoSettings(config.vcodec, config.crf), run_info=config.run_info())  # fmt: skip
+    summary = RunSummary(out=sink.out)
+    if sink.already_complete:
+        summary.episodes_read = len(indices)
+        return summary
+    report_dir = Path(config.report) if config.report else None
+    if report_dir is not None:
+        report_dir.mkdir(parents=True, exist_ok=True)
+    jobs = list(enumerate(indices))
+    bar = tqdm(total=len(jobs), desc="synthesize", unit="ep", disable=not progress)
+
+    def account(outcome: EpisodeOutcome) -> None:
+        summary.episodes_read += 1
+        summary.synthesized += outcome.written
+        summary.frames += outcome.frames
+        summary.rejected.update(outcome.rejected)
+        summary.resumed += outcome.skipped == "already written"
+        summary.outcomes.append(outcome)
+        elapsed = time.perf_counter() - started
+        bar.update()
+        bar.set_postfix(accepted=summary.synthesized, rejected=sum(summary.rejected.values()),
+                        fps=f"{summary.frames / max(elapsed, 1e-6):.1f}")  # fmt: skip
+        if on_episode is not None:
+            on_episode(outcome)
+
+    if config.workers == 1:
+        for position, index in jobs:
+            account(process_episode(source, index, position, config, sink, report_dir))
+    else:
+        import multiprocessing
+
+        # spawn, not fork: MuJoCo's EGL contexts and torch threads do not survive a fork.
+        context = multiprocessing.get_context("spawn")
+        chunks = [jobs[w :: config.workers] for w in range(config.workers)]
+        chunks = [[job] for chunk in chunks for job in chunk]  # one episode per task: balanced and resumable
+        with context.Pool(config.workers) as pool:
+            for outcomes in pool.imap_unordered(
+                _worker, [(config, c, str(report_dir) if report_dir else None) for c in chunks]
+            ):
+                for outcome in outcomes:
+                    account(outcome)
+    bar.close()
+    summary.outcomes.sort(key=lambda o: o.episode_index)
+    if sink.finished_orders():
+        sink.finalize()
+    else:
+        summary.out = None
+    summary.seconds = time.perf_counter() - started
+    if report_dir is not None:
+        from rebot_lerobot.report import write_report
+
+        write_report(report_dir, config, summary)
+    return summary
+
+
+def config_to_json(config: SynthConfig) -> str:
+    return json.dumps(asdict(config), indent=2)
+
+
+def parse_list(text: str | Sequence[str] | None) -> list[str]:
+    if text is None:
+        return []
+    if isinstance(text, str):
+        return [t.strip() for t in text.split(",") if t.strip()]
+    return list(text)
+
+
+__all__ = ["PipelineError", "RunSummary", "SynthConfig", "Variant", "run", "variants_for"]
