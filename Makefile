@@ -61,14 +61,26 @@ format: setup
 	$(VENV)/bin/ruff format .
 	$(VENV)/bin/ruff check --fix .
 
-# The main job on the embedded default: the shared Bridge sample when ../shared is present.
+# The main job on the embedded default: ReBot synthesis on the shared real Bridge sample when
+# ../shared is present, else on sample episodes the project renders itself. Writes a LeRobot v3
+# dataset and an HTML report under outputs/demo.
 DEMO_OUT ?= outputs/demo
+DEMO_OBJECTS_SHARED ?= carrot,green_cube,coke_can
+DEMO_OBJECTS_GENERATED ?= green_cube,can,cube:0.035:blue
 demo: setup
-	@if [ -d "$(SHARED)/data/bridge_v2" ]; then \
-		$(PY) -m rebot_lerobot.convert samples $(SHARED)/data/bridge_v2 --preset bridge --out $(DEMO_OUT)/bridge_lerobot --overwrite; \
+	@set -e; \
+	if [ -d "$(SHARED)/data/bridge_v2" ]; then \
+		echo "demo: real Bridge sample from $(SHARED)/data/bridge_v2"; \
+		$(PY) -m rebot_lerobot.convert samples $(SHARED)/data/bridge_v2 --preset bridge --out $(DEMO_OUT)/source --overwrite --no-progress; \
+		objects=$(DEMO_OBJECTS_SHARED); \
 	else \
-		echo "../shared is absent: the self-rendered sample episode arrives with the synthesis stage (issue 6)" >&2; exit 1; \
-	fi
+		echo "demo: ../shared is absent; rendering the project's own sample episodes"; \
+		$(PY) -m rebot_lerobot.sample --out $(DEMO_OUT)/source --overwrite; \
+		objects=$(DEMO_OBJECTS_GENERATED); \
+	fi; \
+	$(PY) -m rebot_lerobot.push --source $(DEMO_OUT)/source --objects $$objects --per-episode 3 \
+		--out $(DEMO_OUT)/rebot --report $(DEMO_OUT)/report --overwrite; \
+	echo "dataset: $(DEMO_OUT)/rebot   report: $(DEMO_OUT)/report/index.html"
 
 clean:
 	rm -rf $(VENV) outputs .pytest_cache .ruff_cache

@@ -16,7 +16,24 @@ from tests.helpers import write_bridge_samples
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 """The project's read-only shared data (``../shared`` from the repository root); may be absent."""
 
-os.environ.setdefault("MENAGERIE_ROOT", str(SHARED / "menagerie"))
+if (SHARED / "menagerie").is_dir():
+    os.environ.setdefault("MENAGERIE_ROOT", str(SHARED / "menagerie"))
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line("markers", "robot_models: needs the MuJoCo Menagerie robot models (skipped offline)")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    from rebot_lerobot.twin.robots import robot_models_available
+
+    reason = robot_models_available()
+    if reason is None:
+        return
+    skip = pytest.mark.skip(reason=f"robot models unavailable offline: {reason}")
+    for item in items:
+        if "robot_models" in item.keywords:
+            item.add_marker(skip)
 
 
 def shared_path(*parts: str) -> Path:

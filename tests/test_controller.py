@@ -19,6 +19,8 @@ from rebot_lerobot.sources.samples import SamplesSource
 from rebot_lerobot.twin.scene import Scene, SceneConfig
 from tests.conftest import shared_path
 
+pytestmark = pytest.mark.robot_models
+
 
 def test_rpy_round_trip() -> None:
     rng = np.random.default_rng(1)

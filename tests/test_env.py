@@ -13,6 +13,8 @@ from rebot_lerobot.replay.scripted import scripted_pick_place
 from rebot_lerobot.sources.samples import SamplesSource
 from tests.conftest import shared_path
 
+pytestmark = pytest.mark.robot_models
+
 REBOT_ENV_IDS = [env_id for env_id in gym.registry if env_id.startswith("rebot/")]
 
 

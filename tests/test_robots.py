@@ -14,6 +14,8 @@ from rebot_lerobot.twin.robots import ROBOTS, RobotError, robot_spec
 from rebot_lerobot.twin.scene import Scene, SceneConfig
 from tests.conftest import shared_path
 
+pytestmark = pytest.mark.robot_models
+
 
 @pytest.mark.parametrize("robot_type", sorted(ROBOTS))
 def test_every_robot_builds_with_its_sites_and_actuators(robot_type: str) -> None:

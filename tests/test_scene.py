@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from rebot_lerobot.twin.camera import CameraCalibration, camera_preset, look_at_camera
 from rebot_lerobot.twin.objects import parse_primitive
 from rebot_lerobot.twin.scene import PlacedObject, Scene, SceneConfig
+
+pytestmark = pytest.mark.robot_models
 
 
 def test_rendered_object_lands_where_the_pinhole_model_projects_it() -> None:

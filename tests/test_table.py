@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from rebot_lerobot.replay.table import depth_to_points, table_height_from_depth, table_height_from_gripper
 from rebot_lerobot.twin.camera import camera_preset
 from rebot_lerobot.twin.scene import Scene, SceneConfig
+
+pytestmark = pytest.mark.robot_models
 
 
 def test_iqr_rejects_outliers() -> None:

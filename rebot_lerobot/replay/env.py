@@ -169,6 +169,7 @@ class ReplayEnv(gym.Env):
         randomize_object: On reset, jitter the object's yaw (+-15 deg) and position (+-5 mm) from the seed.
         object_offset_m: Shift (x, y) of the object from the grasp point, metres (robustness studies;
             a 10 cm shift must make validation reject the replay).
+        table_texture: Give the twin's table a procedural texture (for twin videos meant to be seen).
         validation: Thresholds for :meth:`replay`.
         render_mode: Only ``"rgb_array"``.
     """
@@ -191,6 +192,7 @@ class ReplayEnv(gym.Env):
         binarize_gripper: bool = True,
         randomize_object: bool = False,
         object_offset_m: tuple[float, float] = (0.0, 0.0),
+        table_texture: bool = False,
         validation: ValidationConfig | None = None,
         render_mode: str | None = "rgb_array",
     ) -> None:
@@ -242,6 +244,7 @@ class ReplayEnv(gym.Env):
                 self.cameras,
                 table_height_m=self.plan.table_height_m,
                 objects=placed,
+                table_texture=table_texture,
                 **_table_extent(self.plan),
             )
         )

@@ -214,3 +214,22 @@ def robot_spec(robot_type: str) -> RobotSpec:
     if robot_type not in ROBOTS:
         raise RobotError(f"unknown robot type {robot_type!r}; known: {', '.join(sorted(ROBOTS))}")
     return ROBOTS[robot_type]
+
+
+def robot_models_available() -> str | None:
+    """``None`` when every robot model can be loaded without a download, else why not.
+
+    Models are available from ``MENAGERIE_ROOT`` or from the ``mujoco-menagerie`` cache of an
+    earlier download; anything else would need the network.
+    """
+    import mujoco_menagerie
+
+    cache = mujoco_menagerie.Cache()
+    names = sorted({spec.menagerie_name for spec in ROBOTS.values()} | {"robotiq_2f85"})
+    if cache.root is not None:
+        missing = [n for n in names if not (cache.root / n).is_dir()]
+        return f"MENAGERIE_ROOT={cache.root} lacks {', '.join(missing)}" if missing else None
+    missing = [n for n in names if not cache.is_cached(mujoco_menagerie.get(n))]
+    if missing:
+        return f"robot models {', '.join(missing)} are not downloaded and MENAGERIE_ROOT is not set"
+    return None

@@ -54,6 +54,8 @@ class SceneConfig:
         objects: Objects to place.
         timestep_s: Physics time step, seconds.
         table_rgba: Table colour (only seen in twin renders, never composited).
+        table_texture: Give the table a procedural wood-like texture (the self-generated sample
+            episodes use it as their "real" scene).
     """
 
     robot_type: str
@@ -64,6 +66,7 @@ class SceneConfig:
     objects: list[PlacedObject] = field(default_factory=list)
     timestep_s: float = 0.002
     table_rgba: tuple[float, float, float, float] = (0.55, 0.5, 0.45, 1.0)
+    table_texture: bool = False
 
 
 def camera_pose_mujoco(calibration: CameraCalibration) -> tuple[np.ndarray, np.ndarray]:
@@ -113,6 +116,15 @@ def build_spec(config: SceneConfig) -> tuple[mujoco.MjSpec, RobotSpec, str]:
     world = spec.worldbody
     world.add_light(name="key", pos=[0.3, -0.3, 1.5], dir=[0, 0.2, -1], diffuse=[0.5, 0.5, 0.5], castshadow=False)
     half_x, half_y = (s / 2 for s in config.table_size_m)
+    material = ""
+    if config.table_texture:
+        spec.add_texture(
+            name="table_tex", type=mujoco.mjtTexture.mjTEXTURE_2D, builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+            rgb1=[0.62, 0.5, 0.38], rgb2=[0.55, 0.43, 0.32], mark=mujoco.mjtMark.mjMARK_RANDOM,
+            random=0.05, markrgb=[0.45, 0.35, 0.25], width=512, height=512,
+        )  # fmt: skip
+        spec.add_material(name="table_mat", textures=["", "table_tex"], texrepeat=[6, 6], texuniform=True)
+        material = "table_mat"
     world.add_geom(
         name="table",
         type=mujoco.mjtGeom.mjGEOM_BOX,
@@ -123,6 +135,7 @@ def build_spec(config: SceneConfig) -> tuple[mujoco.MjSpec, RobotSpec, str]:
         group=TABLE_GEOM_GROUP,
         contype=TABLE_COLLISION_BIT,
         conaffinity=TABLE_COLLISION_BIT,
+        material=material,
     )
 
     robot_model = robot.build()
