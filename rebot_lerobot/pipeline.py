@@ -178,18 +178,25 @@ class EpisodeOutcome:
 
 
 def resolve_cameras(episode: Episode, calibration_dir: str | None) -> dict[str, CameraCalibration]:
-    """Calibrations per camera: the episode's own, then ``calibration_dir``, then robot presets."""
+    """Calibrations per camera, scaled to the episode's frame size.
+
+    Sources, first found wins: ``calibration_dir`` (from ``rebot_lerobot.calibrate``), the episode's
+    own calibration, robot presets. Cameras without any (a wrist camera) are left out.
+    """
     cameras = default_cameras(episode)
-    if calibration_dir is None:
-        return cameras
-    root = Path(calibration_dir)
-    safe_id = episode.episode_id.replace("/", "_")
-    for camera in episode.cameras:
-        for candidate in (root / safe_id / camera / "camera.json", root / f"{camera}.json", root / "camera.json"):
-            if candidate.is_file():
-                cameras[camera] = CameraCalibration.load(candidate)
-                break
-    return cameras
+    if calibration_dir is not None:
+        root = Path(calibration_dir)
+        safe_id = episode.episode_id.replace("/", "_")
+        for camera in episode.cameras:
+            for candidate in (root / safe_id / camera / "camera.json", root / f"{camera}.json", root / "camera.json"):
+                if candidate.is_file():
+                    cameras[camera] = CameraCalibration.load(candidate)
+                    break
+    return {
+        name: _fit_calibration(c, episode.cameras[name].height, episode.cameras[name].width)
+        for name, c in cameras.items()
+        if name in episode.cameras
+    }
 
 
 def _fit_calibration(calibration: CameraCalibration, height: int, width: int) -> CameraCalibration:
@@ -359,9 +366,7 @@ def process_episode(
     if all(sink.is_done(position * config.per_episode + v.index) for v in variants):
         outcome.skipped = "already written"
         return outcome
-    cameras_all = resolve_cameras(episode, config.calibration)
-    cameras = {name: _fit_calibration(c, episode.cameras[name].height, episode.cameras[name].width)
-               for name, c in cameras_all.items() if name in episode.cameras}  # fmt: skip
+    cameras = resolve_cameras(episode, config.calibration)
     plan = plan_replay(episode)
     if plan.events.t_grasp is None:
         reason = plan.events.reason or "no grasp"

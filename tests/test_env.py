@@ -87,3 +87,27 @@ def test_real_bridge_episode_state_tracking_and_replay() -> None:
     result = ReplayEnv(episode, object="green_cube", obs_mode="state", tracking="state").replay()
     assert np.median(result.position_error_m) < 0.005 and np.degrees(np.median(result.rotation_error_rad)) < 3
     assert result.plan.events.t_grasp == 10 and result.validation.accepted
+
+
+def test_droid_object_mask_matches_its_projection_in_both_exterior_views() -> None:
+    from rebot_lerobot.replay.env import default_cameras
+
+    episode = SamplesSource(shared_path("data", "droid"), "droid").load(3)
+    cameras = default_cameras(episode)
+    assert set(cameras) == {"exterior_1_left", "exterior_2_left"}
+    env = ReplayEnv(episode, object="green_cube", cameras=cameras, tracking="state", obs_mode="state")
+    checked = 0
+    env.reset(seed=0)
+    for t in range(episode.length - 1):
+        if t in (0, env.plan.events.t_grasp + 8):
+            center = env.object_center()
+            for name, camera in cameras.items():
+                mask = env.scene.render(name)["object_mask"]
+                if mask.sum() < 20:
+                    continue  # hidden behind the gripper in this view
+                ys, xs = np.nonzero(mask)
+                u, v = camera.project(center[None])[0]
+                assert np.hypot(xs.mean() - u, ys.mean() - v) < 4.0, (name, t)
+                checked += 1
+        env.step(episode.action[t])
+    assert checked >= 3

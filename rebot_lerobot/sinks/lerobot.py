@@ -373,6 +373,7 @@ class LeRobotSink:
                 "source_format": episode.provenance.source_format,
                 "source_extra": dict(episode.provenance.extra),
                 "warnings": list(episode.warnings),
+                "calibration": {name: c.to_json() for name, c in episode.calibration.items()},
                 **dict(metadata or {}),
             }
             _write_json_atomic(shard / SHARD_MARKER, record)

@@ -7,6 +7,7 @@ time, so an episode never sits in memory whole.
 
 from __future__ import annotations
 
+import json
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -18,6 +19,7 @@ from rebot_lerobot.episode import ROBOT_TYPES, Episode, Provenance
 from rebot_lerobot.errors import EpisodeError, SourceError
 from rebot_lerobot.frames import CallableFrames, Frames
 from rebot_lerobot.sources.base import EpisodeSource
+from rebot_lerobot.twin.camera import CameraCalibration
 
 ROBOT_TYPE_ALIASES: dict[str, str] = {
     "widowx": "widowx_250s",
@@ -160,6 +162,7 @@ class LeRobotSource(EpisodeSource):
         self.key_map = (key_map or LeRobotKeyMap()).resolve(self.meta.features, self._source)
         self.robot_type = normalise_robot_type(self.key_map.robot_type or self.meta.robot_type) or "unknown"
         self._table = self.dataset.hf_dataset.with_format("numpy")
+        self._records = _read_records(Path(self.meta.root))
 
     @property
     def name(self) -> str:
@@ -218,6 +221,12 @@ class LeRobotSource(EpisodeSource):
             for key in keys.cameras or []
         }
         names = self.meta.features
+        record_extra = self._records.get(index, {})
+        calibration = {
+            name: CameraCalibration.from_json(data)
+            for name, data in (record_extra.get("calibration") or {}).items()
+            if name in cameras
+        }
         return Episode(
             episode_id=episode_id,
             cameras=cameras,
@@ -234,7 +243,17 @@ class LeRobotSource(EpisodeSource):
             joint_positions=(
                 self._column(keys.joint_positions, start, stop, episode_id) if keys.joint_positions else None
             ),
+            calibration=calibration,
         )
+
+
+def _read_records(root: Path) -> dict[int, dict]:
+    """Per-episode records this project writes next to a dataset (``meta/rebot_episodes.jsonl``)."""
+    path = root / "meta" / "rebot_episodes.jsonl"
+    if not path.is_file():
+        return {}
+    records = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    return {int(r["episode_index"]): r for r in records if "episode_index" in r}
 
 
 def _names(feature: dict, width: int) -> list[str]:

@@ -1,0 +1,120 @@
+"""The synthesis pipeline end to end on the project's own sample episodes (no ../shared needed)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from lerobot.datasets import LeRobotDataset
+
+from rebot_lerobot.pipeline import SynthConfig, Variant, resolve_cameras, run, synthesize_variant
+from rebot_lerobot.push import main as push_main
+from rebot_lerobot.sample import write_sample_dataset
+from rebot_lerobot.sinks.lerobot import is_lerobot_dataset, read_provenance, staging_dir_for
+from rebot_lerobot.sources.lerobot import LeRobotSource
+
+pytestmark = [pytest.mark.robot_models, pytest.mark.slow]
+
+
+@pytest.fixture(scope="module")
+def sample(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return write_sample_dataset(tmp_path_factory.mktemp("sample") / "sample", num_episodes=2)
+
+
+def config(sample: Path, out: Path, **overrides: object) -> SynthConfig:
+    fields: dict[str, object] = {"source": str(sample), "objects": ["green_cube"], "out": str(out), "vcodec": "h264"}
+    fields.update(overrides)
+    return SynthConfig(**fields)  # type: ignore[arg-type]
+
+
+def episode_table(root: Path) -> list[tuple[int, str, list[float]]]:
+    dataset = LeRobotDataset(f"local/{root.name}", root=root)
+    table = dataset.hf_dataset.with_format("numpy")
+    rows = []
+    for index in range(dataset.meta.total_episodes):
+        record = dataset.meta.episodes[index]
+        actions = np.asarray(table[record["dataset_from_index"] : record["dataset_to_index"]]["action"])
+        rows.append((int(record["length"]), str(record["tasks"][0]), actions.ravel().tolist()))
+    return rows
+
+
+def test_end_to_end_with_report(sample: Path, tmp_path: Path) -> None:
+    out = tmp_path / "rebot"
+    summary = run(config(sample, out, objects=["green_cube", "box:0.3x0.3x0.3"], per_episode=2,
+                         report=str(tmp_path / "report")), progress=False)  # fmt: skip
+    assert summary.synthesized == 2 and sum(summary.rejected.values()) == 2
+    assert set(summary.rejected) <= {"object left the gripper", "object not lifted", "object sank below the table"}
+    source = LeRobotSource(sample)
+    synthetic = LeRobotSource(out)
+    assert len(synthetic) == 2
+    for index in range(2):
+        copy, original = synthetic.load(index), source.load(index)
+        np.testing.assert_array_equal(copy.action, original.action)  # real actions, unchanged
+        np.testing.assert_array_equal(copy.state, original.state)
+        assert copy.instruction == "put the green cube on the table"
+        assert len(list(copy.cameras["image_0"])) == original.length
+    provenance = read_provenance(out)
+    assert [p["source_extra"]["object"] for p in provenance] == ["green_cube", "green_cube"]
+    assert all(p["source_extra"]["validation"]["accepted"] for p in provenance)
+    html = (tmp_path / "report" / "index.html").read_text()
+    assert "green_cube" in html and "box:0.3x0.3x0.3" in html
+    assert any((tmp_path / "report" / "assets").glob("*_strip.png"))
+    assert json.loads((tmp_path / "report" / "summary.json").read_text())["synthesized"] == 2
+
+
+def test_same_seed_same_frames_other_seed_other_frames(sample: Path, tmp_path: Path) -> None:
+    episode = LeRobotSource(sample).load(0)
+    cfg = config(sample, tmp_path / "unused", background="none")
+    cameras = resolve_cameras(episode, None)
+    real = {name: np.stack(list(episode.cameras[name])) for name in cameras}
+
+    def frames(seed: int) -> tuple[str, np.ndarray]:
+        synthetic, _, _ = synthesize_variant(episode, Variant(0, "green_cube", None, seed), cameras, real, real, cfg)
+        assert synthetic is not None
+        return synthetic.instruction, np.stack(list(synthetic.cameras["image_0"]))
+
+    task_a, frames_a = frames(11)
+    task_b, frames_b = frames(11)
+    _, frames_c = frames(12)
+    assert task_a == task_b and np.array_equal(frames_a, frames_b)
+    assert not np.array_equal(frames_a, frames_c)
+
+
+def test_interrupted_run_leaves_no_dataset_and_resume_matches(sample: Path, tmp_path: Path) -> None:
+    reference = tmp_path / "reference"
+    run(config(sample, reference, background="none"), progress=False)
+
+    out = tmp_path / "rebot"
+
+    def interrupt(outcome: object) -> None:
+        raise KeyboardInterrupt  # as a user's Ctrl-C after the first episode
+
+    with pytest.raises(KeyboardInterrupt):
+        run(config(sample, out, background="none"), progress=False, on_episode=interrupt)
+    assert not out.exists() and not is_lerobot_dataset(out) and staging_dir_for(out).exists()
+    summary = run(config(sample, out, background="none", mode="resume"), progress=False)
+    assert summary.resumed == 1 and summary.synthesized == 1
+    assert episode_table(out) == episode_table(reference)
+
+
+def test_every_replay_rejected_writes_nothing_and_says_so(sample: Path, tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    out = tmp_path / "rebot"
+    code = push_main(["--source", str(sample), "--objects", "box:0.3x0.3x0.3", "--out", str(out),
+                      "--background", "none", "--no-progress"])  # fmt: skip
+    captured = capsys.readouterr()
+    assert code == 2 and "every replay was rejected" in captured.err
+    assert "synthesized 0" in captured.out and "no dataset written" in captured.out
+    assert not is_lerobot_dataset(out)
+
+
+def test_config_file_and_bad_config(sample: Path, tmp_path: Path) -> None:
+    path = tmp_path / "run.yaml"
+    path.write_text(f"source: {sample}\nobjects: [green_cube]\nout: {tmp_path / 'x'}\nper_episode: 2\nseed: 5\n")
+    loaded = SynthConfig.from_file(path, seed=7)
+    assert loaded.per_episode == 2 and loaded.seed == 7 and loaded.objects == ["green_cube"]
+    path.write_text("source: a\nobjects: [b]\nout: c\ncolour: red\n")
+    with pytest.raises(Exception, match="unknown field"):
+        SynthConfig.from_file(path)
+    assert push_main(["--objects", "green_cube"]) == 1
