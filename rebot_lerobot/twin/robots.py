@@ -139,6 +139,8 @@ def _build_widowx() -> mujoco.MjSpec:
     return spec
 
 
+PANDA_GAIN_SCALE = 4.0
+"""Scale of the Panda arm's position gains and force limits over menagerie's."""
 PANDA_HAND_POS = (0.0, 0.0, 0.107)
 PANDA_HAND_QUAT_WXYZ = (0.9238795, 0.0, 0.0, -0.3826834)
 """Pose of menagerie ``panda.xml``'s ``hand`` body in ``link7``: DROID's cartesian positions refer to it."""
@@ -156,6 +158,14 @@ def _build_panda_robotiq() -> mujoco.MjSpec:
     # The 2F-85 model asks for elliptic friction cones (better for grasping); match it so attach agrees.
     spec.option.cone = gripper.option.cone
     spec.attach(gripper, prefix="gripper/", site=spec.site("attachment_site"))
+    for actuator in spec.actuators:
+        if actuator.name.startswith("actuator"):
+            # 4x menagerie's gains (and force limits): DROID moves fast between 5 fps frames, and
+            # the stock gains lagged the recorded joints by up to 1 cm at the hand.
+            actuator.gainprm[0] *= PANDA_GAIN_SCALE
+            actuator.biasprm[1] *= PANDA_GAIN_SCALE
+            actuator.biasprm[2] *= np.sqrt(PANDA_GAIN_SCALE)
+            actuator.forcerange = [f * PANDA_GAIN_SCALE for f in actuator.forcerange]
     pinch = spec.site("gripper/pinch")
     pinch.parent.add_site(name="tcp", pos=list(pinch.pos), quat=list(pinch.quat), size=[0.004] * 3, group=SITE_GROUP)
     _enable_gravity_compensation(spec)
