@@ -1,0 +1,77 @@
+"""Twin-guided background removal on the shared Bridge and DROID episodes (prints figures).
+
+For every episode and composited camera: the removal mask (twin-guided segmentation: the rendered
+twin's robot masks, widened, plus attached image evidence and the prompted object), the share of
+moving-foreground pixels (video-only segmentation) left OUTSIDE that mask (target <= 1 %), and the
+seconds per frame of segmentation and inpainting. Writes debug strips (original | mask | background)
+to outputs/background_residue/.
+
+    MENAGERIE_ROOT=../shared/menagerie MUJOCO_GL=egl HF_HUB_OFFLINE=1 \\
+        .venv/bin/python benchmarks/background_residue.py [--calibration DIR] [--episodes 0:2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from rebot_lerobot.background.__main__ import debug_strip
+from rebot_lerobot.background.cache import BackgroundStage
+from rebot_lerobot.background.segment import MovingForegroundSegmenter, SegmentHints, TwinGuidedSegmenter
+from rebot_lerobot.pipeline import render_robot_twin, resolve_cameras
+from rebot_lerobot.sources.samples import SamplesSource
+
+SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--calibration", default=None, help="camera.json folder from rebot_lerobot.calibrate")
+    parser.add_argument("--episodes", default=None)
+    parser.add_argument("--out", type=Path, default=Path("outputs/background_residue"))
+    args = parser.parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+    from rebot_lerobot.sources.base import parse_episode_selection
+
+    selection = parse_episode_selection(args.episodes)
+    print("episode                 camera            removed %  residue %  segment s/frame  inpaint s/frame")
+    for root, preset in ((SHARED / "bridge_v2", "bridge"), (SHARED / "droid", "droid")):
+        source = SamplesSource(root, preset, selection)
+        for index in source.episode_indices():
+            episode = source.load(index)
+            cameras = resolve_cameras(episode, args.calibration)
+            twin = render_robot_twin(episode, cameras, "state")
+            events = twin.result.plan.events
+            for name, calibration in cameras.items():
+                frames = np.stack(list(episode.cameras[name]))
+                track = calibration.project(twin.result.grasp_center_m)
+                point = None
+                if events.t_grasp is not None and np.isfinite(track[events.t_grasp]).all():
+                    point = (float(track[events.t_grasp, 0]), float(track[events.t_grasp, 1]))
+                hints = SegmentHints(
+                    robot_masks=twin.robot_masks[name], object_point=point, object_frame=events.t_grasp or 0,
+                    grasp_frame=events.t_grasp, release_frame=events.t_release, gripper_track=track,
+                )  # fmt: skip
+                stage = BackgroundStage(segmenter=TwinGuidedSegmenter())
+                started = time.perf_counter()
+                result = stage.run(frames, episode.episode_id, name, hints)
+                elapsed = time.perf_counter() - started
+                moving = MovingForegroundSegmenter().segment(frames)
+                residue = float((moving & ~result.masks).sum() / max(1, moving.sum()))
+                timings = result.meta["timings"]
+                print(
+                    f"{episode.episode_id:23s} {name:17s} {100 * result.masks.mean():8.1f}  {100 * residue:8.2f}"
+                    f"  {timings['segment_s_per_frame']:15.3f}  {timings['inpaint_s_per_frame']:15.3f}"
+                    f"   ({elapsed:.1f} s)"
+                )
+                strip = debug_strip(frames, result.masks, result.background)
+                path = args.out / f"{episode.episode_id.replace('/', '_')}_{name}.png"
+                cv2.imwrite(str(path), cv2.cvtColor(strip, cv2.COLOR_RGB2BGR))
+
+
+if __name__ == "__main__":
+    main()
