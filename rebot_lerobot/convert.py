@@ -22,8 +22,8 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from rebot_lerobot.errors import EpisodeError, PushError, RebotError
-from rebot_lerobot.sinks.lerobot import LeRobotSink, VideoSettings, WriteMode, push_dataset
+from rebot_lerobot.errors import EpisodeError, RebotError
+from rebot_lerobot.sinks.lerobot import LeRobotSink, VideoSettings, WriteMode, push_and_report
 from rebot_lerobot.sources.auto import open_source
 from rebot_lerobot.sources.base import EpisodeSource, parse_episode_selection
 
@@ -187,12 +187,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"skipped {episode_id}: {reason}", file=sys.stderr)
     print(summary.line())
     if args.push:
-        try:
-            url = push_dataset(summary.out, args.repo_id or f"local/{summary.out.name}", private=args.private)
-        except PushError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 3
-        print(f"pushed to {url}")
+        return push_and_report(summary.out, args.repo_id, args.private)
     return 0
 
 

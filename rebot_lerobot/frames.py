@@ -40,10 +40,24 @@ class Frames(Protocol):
 
 
 class _Labelled:
-    """Mixin holding the (episode, field) label used in error messages."""
+    """Base of the frame classes: the (episode, field) label for error messages, and the size."""
 
     _episode: str = "?"
     _field: str = "?"
+    _height: int = 0
+    _width: int = 0
+    _length: int = 0
+
+    @property
+    def height(self) -> int:
+        return self._height
+
+    @property
+    def width(self) -> int:
+        return self._width
+
+    def __len__(self) -> int:
+        return self._length
 
     def bind(self, episode: str, field: str) -> None:
         self._episode = episode
@@ -102,17 +116,6 @@ class VideoFileFrames(_Labelled):
         self._iterator: Iterator[np.ndarray] | None = None
         self._next_index = 0
 
-    @property
-    def height(self) -> int:
-        return self._height
-
-    @property
-    def width(self) -> int:
-        return self._width
-
-    def __len__(self) -> int:
-        return self._length
-
     def _decode_from_start(self) -> Iterator[np.ndarray]:
         try:
             with av.open(str(self.path)) as container:
@@ -170,19 +173,9 @@ class EncodedImageFrames(_Labelled):
         if len(images) == 0:
             raise self._error("no images")
         self._images = list(images)
+        self._length = len(self._images)
         first = self[0]
         self._height, self._width = int(first.shape[0]), int(first.shape[1])
-
-    @property
-    def height(self) -> int:
-        return self._height
-
-    @property
-    def width(self) -> int:
-        return self._width
-
-    def __len__(self) -> int:
-        return len(self._images)
 
     def __getitem__(self, index: int) -> np.ndarray:
         index = self._check_index(index, len(self._images))
@@ -228,17 +221,6 @@ class CallableFrames(_Labelled):
         self._width = int(width)
         self._chunk = int(chunk)
 
-    @property
-    def height(self) -> int:
-        return self._height
-
-    @property
-    def width(self) -> int:
-        return self._width
-
-    def __len__(self) -> int:
-        return self._length
-
     def __getitem__(self, index: int) -> np.ndarray:
         return self._get_frame(self._check_index(index, self._length))
 
@@ -260,17 +242,7 @@ class ArrayFrames(_Labelled):
         if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8:
             raise self._error(f"expected (T, H, W, 3) uint8 frames, got {frames.shape} {frames.dtype}")
         self._frames = frames
-
-    @property
-    def height(self) -> int:
-        return int(self._frames.shape[1])
-
-    @property
-    def width(self) -> int:
-        return int(self._frames.shape[2])
-
-    def __len__(self) -> int:
-        return int(self._frames.shape[0])
+        self._length, self._height, self._width = (int(n) for n in frames.shape[:3])
 
     def __getitem__(self, index: int) -> np.ndarray:
         return self._frames[self._check_index(index, len(self))]

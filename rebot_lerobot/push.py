@@ -22,9 +22,9 @@ import logging
 import sys
 from collections.abc import Sequence
 
-from rebot_lerobot.errors import PushError, RebotError
+from rebot_lerobot.errors import RebotError
 from rebot_lerobot.pipeline import SynthConfig, run
-from rebot_lerobot.sinks.lerobot import push_dataset
+from rebot_lerobot.sinks.lerobot import push_and_report
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -111,12 +111,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if config.report:
         print(f"report: {config.report}/index.html")
     if config.push:
-        try:
-            url = push_dataset(summary.out, config.repo_id or f"local/{summary.out.name}", private=config.private)
-        except PushError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 3
-        print(f"pushed to {url}")
+        return push_and_report(summary.out, config.repo_id, config.private)
     return 0
 
 

@@ -5,8 +5,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import av
 import numpy as np
+
+from rebot_lerobot.video import write_mp4
 
 
 def moving_square_frames(num_frames: int, height: int = 48, width: int = 64, seed: int = 0) -> np.ndarray:
@@ -25,16 +26,7 @@ def moving_square_frames(num_frames: int, height: int = 48, width: int = 64, see
 
 def write_video(path: Path, frames: np.ndarray, fps: int = 5) -> None:
     """Encode ``frames`` as an h264 mp4 (what the real samples use)."""
-    with av.open(str(path), "w") as container:
-        stream = container.add_stream("libx264", rate=fps)
-        stream.width, stream.height = frames.shape[2], frames.shape[1]
-        stream.pix_fmt = "yuv420p"
-        stream.options = {"crf": "18"}
-        for frame in frames:
-            for packet in stream.encode(av.VideoFrame.from_ndarray(frame, format="rgb24")):
-                container.mux(packet)
-        for packet in stream.encode():
-            container.mux(packet)
+    write_mp4(path, frames, fps)
 
 
 def bridge_annotation(num_frames: int, seed: int = 0, instruction: str = "put the green cube on the towel") -> dict:

@@ -25,7 +25,6 @@ import sys
 import time
 from pathlib import Path
 
-import av
 import cv2
 import numpy as np
 
@@ -33,6 +32,7 @@ from rebot_lerobot.background import BackgroundError
 from rebot_lerobot.background.cache import BackgroundCache, BackgroundStage
 from rebot_lerobot.errors import RebotError, SourceError
 from rebot_lerobot.frames import VideoFileFrames
+from rebot_lerobot.video import write_mp4
 
 STRIP_FRAMES = 5
 STRIP_TILE_WIDTH = 320
@@ -98,24 +98,6 @@ def debug_strip(video: np.ndarray, masks: np.ndarray, background: np.ndarray, co
         cv2.putText(row, f"t={t}", (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 0), 1, cv2.LINE_AA)
         rows.append(row)
     return np.concatenate(rows, axis=0)
-
-
-def write_mp4(path: Path, frames: np.ndarray, fps: float) -> None:
-    """Encode RGB frames ``(T, H, W, 3)`` with libx264 yuv420p crf 18 (odd sizes padded by one pixel)."""
-    H, W = frames.shape[1:3]
-    pad = ((0, 0), (0, H % 2), (0, W % 2), (0, 0))  # yuv420p needs even sizes
-    frames = np.pad(frames, pad, mode="edge") if any(p[1] for p in pad) else frames
-    rate = round(fps) if np.isfinite(fps) and fps > 0 else 30
-    with av.open(str(path), "w") as container:
-        stream = container.add_stream("libx264", rate=rate)
-        stream.width, stream.height = frames.shape[2], frames.shape[1]
-        stream.pix_fmt = "yuv420p"
-        stream.options = {"crf": "18"}
-        for frame in frames:
-            for packet in stream.encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(frame), format="rgb24")):
-                container.mux(packet)
-        for packet in stream.encode():
-            container.mux(packet)
 
 
 def write_pngs(folder: Path, images: np.ndarray, rgb: bool) -> None:

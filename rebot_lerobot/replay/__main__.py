@@ -23,6 +23,7 @@ import numpy as np
 from rebot_lerobot.errors import RebotError
 from rebot_lerobot.sources.auto import open_source
 from rebot_lerobot.sources.base import parse_episode_selection
+from rebot_lerobot.video import write_mp4
 
 
 def replay_report(result: object, episode_id: str, object_name: str) -> dict[str, object]:
@@ -45,22 +46,6 @@ def replay_report(result: object, episode_id: str, object_name: str) -> dict[str
         "max_lift_m": None if validation is None else round(validation.max_lift_m, 4),
         "notes": plan.notes,
     }
-
-
-def _write_video(path: Path, frames: list[np.ndarray], fps: int) -> None:
-    import av
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    height, width = frames[0].shape[:2]
-    with av.open(str(path), "w") as container:
-        stream = container.add_stream("libx264", rate=fps)
-        stream.width, stream.height, stream.pix_fmt = width - width % 2, height - height % 2, "yuv420p"
-        for frame in frames:
-            image = np.ascontiguousarray(frame[: stream.height, : stream.width])
-            for packet in stream.encode(av.VideoFrame.from_ndarray(image, format="rgb24")):
-                container.mux(packet)
-        for packet in stream.encode():
-            container.mux(packet)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -130,7 +115,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                         if len(source) == 1
                         else args.video.with_name(f"{args.video.stem}_{index}{args.video.suffix}")
                     )
-                    _write_video(video, frames, round(episode.fps))
+                    write_mp4(video, frames, episode.fps)
     except RebotError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1

@@ -486,3 +486,17 @@ def push_dataset(root: str | Path, repo_id: str, private: bool = False) -> str:
     except Exception as exc:  # network, auth, quota: all reported the same way
         raise PushError(f"push to {repo_id!r} failed: {exc}. {keep} to retry.") from exc
     return f"https://huggingface.co/datasets/{repo_id}"
+
+
+def push_and_report(root: str | Path, repo_id: str | None, private: bool = False) -> int:
+    """CLI helper: push ``root`` and print the outcome; 0 on success, 3 when the push failed."""
+    import sys
+
+    root = Path(root)
+    try:
+        url = push_dataset(root, repo_id or f"local/{root.name}", private=private)
+    except PushError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 3
+    print(f"pushed to {url}")
+    return 0
