@@ -66,8 +66,9 @@ class SynthConfig:
         background: ``inpaint`` (remove robot and object from the real video) or ``none`` (use the
             real frames as they are; only for debugging).
         background_cache: Folder of cached backgrounds (default ``<out>.rebot-cache``).
-        calibration: Folder of ``camera.json`` files from ``rebot_lerobot.calibrate``
-            (``<dir>/<camera>.json`` or ``<dir>/<episode>/<camera>/camera.json``).
+        calibration: ``None`` (episode calibration or presets), ``"auto"`` (register each camera
+            with ``rebot_lerobot.calibrate``; only confident fits are used) or a folder of
+            ``camera.json`` files (see :func:`resolve_cameras`).
         keep_uncomposited: Keep cameras that cannot be composited (no calibration, e.g. a wrist
             camera) with their real frames; by default they are left out, since their real frames
             would still show the original object.
@@ -137,7 +138,8 @@ class SynthConfig:
 
     def run_info(self) -> dict[str, object]:
         """What defines the run's output (resume refuses a staging folder made with other values)."""
-        keys = ("source", "objects", "containers", "per_episode", "episodes", "seed", "tracking", "background")
+        keys = ("source", "objects", "containers", "per_episode", "episodes", "seed", "tracking", "background",
+                "calibration")  # fmt: skip
         return {k: getattr(self, k) for k in keys}
 
 
@@ -177,21 +179,47 @@ class EpisodeOutcome:
     report: dict[str, object] = field(default_factory=dict)
 
 
-def resolve_cameras(episode: Episode, calibration_dir: str | None) -> dict[str, CameraCalibration]:
+def resolve_cameras(
+    episode: Episode, calibration: str | None, cache_dir: Path | None = None
+) -> dict[str, CameraCalibration]:
     """Calibrations per camera, scaled to the episode's frame size.
 
-    Sources, first found wins: ``calibration_dir`` (from ``rebot_lerobot.calibrate``), the episode's
-    own calibration, robot presets. Cameras without any (a wrist camera) are left out.
+    Args:
+        episode: The source episode.
+        calibration: ``None`` (the episode's own calibration, else robot presets), ``"auto"``
+            (register every camera now with :mod:`rebot_lerobot.calibrate`, cached in ``cache_dir``),
+            or a folder of ``camera.json`` files from ``python -m rebot_lerobot.calibrate``, laid out
+            as ``<dir>/<episode id with / as _>/<camera>/camera.json`` or ``<dir>/<camera>.json``.
+        cache_dir: Registration cache for ``"auto"``.
+
+    A registration that is not confident is never used: the preset stays, with a warning. Cameras
+    without any calibration (a wrist camera) are left out.
     """
     cameras = default_cameras(episode)
-    if calibration_dir is not None:
-        root = Path(calibration_dir)
+    found: dict[str, CameraCalibration] = {}
+    if calibration == "auto":
+        from rebot_lerobot.calibrate.fit import register
+
+        for camera in list(cameras):
+            result = register(episode, camera, "preset", cache_dir=cache_dir)
+            if result.confident:
+                found[camera] = result.calibration
+            else:
+                logger.warning("%s/%s: registration not confident (%s); using the preset camera",
+                               episode.episode_id, camera, "; ".join(result.reasons))  # fmt: skip
+    elif calibration is not None:
+        root = Path(calibration)
         safe_id = episode.episode_id.replace("/", "_")
         for camera in episode.cameras:
-            for candidate in (root / safe_id / camera / "camera.json", root / f"{camera}.json", root / "camera.json"):
+            for candidate in (root / safe_id / camera / "camera.json", root / f"{camera}.json"):
                 if candidate.is_file():
-                    cameras[camera] = CameraCalibration.load(candidate)
+                    loaded = CameraCalibration.load(candidate)
+                    if loaded.extra.get("confident", True) is False:
+                        logger.warning("%s: registration marked not confident; not used", candidate)
+                    else:
+                        found[camera] = loaded
                     break
+    cameras.update(found)
     return {
         name: _fit_calibration(c, episode.cameras[name].height, episode.cameras[name].width)
         for name, c in cameras.items()
@@ -366,7 +394,8 @@ def process_episode(
     if all(sink.is_done(position * config.per_episode + v.index) for v in variants):
         outcome.skipped = "already written"
         return outcome
-    cameras = resolve_cameras(episode, config.calibration)
+    cache_root = Path(config.background_cache) if config.background_cache else Path(config.out + ".rebot-cache")
+    cameras = resolve_cameras(episode, config.calibration, cache_root / "calibration")
     plan = plan_replay(episode)
     if plan.events.t_grasp is None:
         reason = plan.events.reason or "no grasp"
@@ -383,8 +412,7 @@ def process_episode(
         extra = {name: np.stack(list(f)) for name, f in episode.cameras.items() if name not in cameras}
     twin = render_robot_twin(episode, cameras, config.tracking)
     if config.background == "inpaint":
-        cache_dir = Path(config.background_cache) if config.background_cache else Path(config.out + ".rebot-cache")
-        backgrounds = compute_backgrounds(episode, real, cameras, twin, cache_dir / "backgrounds")
+        backgrounds = compute_backgrounds(episode, real, cameras, twin, cache_root / "backgrounds")
     else:
         backgrounds = real
     outcome.report = {"episode_id": episode.episode_id, "instruction": episode.instruction, "variants": []}

@@ -48,7 +48,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--seed", type=int, help="base seed (default 0)")
     parser.add_argument("--report", help="write an HTML report to this folder")
     parser.add_argument("--tracking", choices=("state", "action"), help="twin follows states (default) or actions")
-    parser.add_argument("--calibration", help="folder of camera.json files from rebot_lerobot.calibrate")
+    parser.add_argument(
+        "--calibration",
+        help="'auto' (register each camera now) or a folder of camera.json from rebot_lerobot.calibrate",
+    )
     parser.add_argument("--background", choices=("inpaint", "none"), help="real background (default inpaint)")
     parser.add_argument(
         "--keep-uncomposited",

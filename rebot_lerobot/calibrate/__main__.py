@@ -1,0 +1,147 @@
+"""``python -m rebot_lerobot.calibrate DATASET --episode N [--camera KEY] [--init preset|NAME] --out DIR``.
+
+Registers the twin to one camera of one episode (or, with several ``--episode`` values and
+``--shared-scene``, of episodes that share a scene), writes ``camera.json`` and ``overlay.png`` (the
+twin's silhouette outline in green on a few real frames, the real robot region's outline in yellow,
+the tracked gripper tip as a red dot and the fitted tip point as a cyan cross), optionally
+``overlay.mp4``, and prints the quality figures. Exit code 0 when the fit is confident, 2 when it is not,
+1 on errors.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from rebot_lerobot.calibrate.fit import Registration, RegistrationConfig, register, twin_masks_for
+from rebot_lerobot.errors import RebotError
+from rebot_lerobot.video import write_mp4
+
+OVERLAY_TILES = 6
+"""Frames tiled in ``overlay.png``."""
+
+
+def draw_overlay(frame: np.ndarray, twin_mask: np.ndarray | None, region: np.ndarray | None = None,
+                 tracked: np.ndarray | None = None, projected: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
+    """One frame with the twin's silhouette outline (green) and optional evidence drawn on it.
+
+    Args:
+        frame: ``(H, W, 3)`` uint8 RGB.
+        twin_mask: ``(H, W)`` bool twin silhouette.
+        region: ``(H, W)`` bool real robot region (outlined in yellow).
+        tracked: ``(2,)`` tracked tip (red dot), NaN to skip.
+        projected: ``(2,)`` fitted tip projected (cyan cross), NaN to skip.
+
+    Returns:
+        ``(H, W, 3)`` uint8 RGB.
+    """
+    image = frame.copy()
+    thickness = max(1, round(min(frame.shape[:2]) / 240))
+    if region is not None:
+        contours, _ = cv2.findContours(region.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        cv2.drawContours(image, contours, -1, (255, 220, 0), 1)
+    if twin_mask is not None:
+        contours, _ = cv2.findContours(twin_mask.astype(np.uint8), cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
+        cv2.drawContours(image, contours, -1, (0, 255, 0), thickness)
+    if tracked is not None and np.isfinite(tracked).all():
+        cv2.circle(image, (round(tracked[0]), round(tracked[1])), 2 * thickness + 1, (255, 0, 0), -1)
+    if projected is not None and np.isfinite(projected).all():
+        size = 4 * thickness + 2
+        cv2.drawMarker(
+            image, (round(projected[0]), round(projected[1])), (0, 255, 255), cv2.MARKER_CROSS, size, thickness
+        )
+    return image
+
+
+def overlay_frames(result: Registration, video: np.ndarray, episode: int = 0, evidence: bool = True) -> np.ndarray:
+    """Overlays ``(T, H, W, 3)`` of every frame of one registered episode (``video`` = its used frames)."""
+    masks = result.twin_masks[episode] if result.twin_masks else [None] * len(video)
+    regions = result.region_masks[episode] if evidence and result.region_masks else [None] * len(video)
+    tracked = result.tracks[episode].uv if evidence and result.tracks else np.full((len(video), 2), np.nan)
+    projected = result.projected_tip[episode] if evidence and result.projected_tip else np.full((len(video), 2), np.nan)
+    return np.stack(
+        [draw_overlay(f, m, r, t, p) for f, m, r, t, p in zip(video, masks, regions, tracked, projected, strict=True)]
+    )
+
+
+def tile(frames: np.ndarray, count: int = OVERLAY_TILES, columns: int = 3, label: str = "") -> np.ndarray:
+    """``count`` evenly spaced frames of ``(T, H, W, 3)`` tiled in a grid, with frame numbers."""
+    index = np.unique(np.linspace(0, len(frames) - 1, min(count, len(frames))).round().astype(int))
+    tiles = []
+    for i in index:
+        image = frames[i].copy()
+        scale = max(0.4, image.shape[0] / 480)
+        cv2.putText(image, f"{label} t={i}", (6, round(18 * scale)), cv2.FONT_HERSHEY_SIMPLEX, 0.5 * scale,
+                    (255, 255, 255), 1, cv2.LINE_AA)  # fmt: skip
+        tiles.append(image)
+    while len(tiles) % columns:
+        tiles.append(np.zeros_like(tiles[0]))
+    rows = [np.hstack(tiles[r : r + columns]) for r in range(0, len(tiles), columns)]
+    return np.vstack(rows)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m rebot_lerobot.calibrate", description=__doc__.split("\n\n")[1])
+    parser.add_argument("dataset", help="dataset path or Hub repo id (anything open_source reads)")
+    parser.add_argument("--episode", type=int, action="append", required=True, help="episode index (repeatable)")
+    parser.add_argument("--camera", default=None, help="camera key (default: the first non-wrist camera)")
+    parser.add_argument("--init", default="preset", help="preset (robot default), search, a preset name or camera.json")
+    parser.add_argument("--out", type=Path, required=True, help="output folder")
+    parser.add_argument("--preset", choices=("bridge", "droid"), default=None, help="for RLDS and sample folders")
+    parser.add_argument("--shared-scene", action="store_true", help="the episodes share one camera: fit jointly")
+    parser.add_argument("--cache", type=Path, default=None, help="cache folder (default: none)")
+    parser.add_argument("--mp4", action="store_true", help="also write overlay.mp4 of every frame")
+    parser.add_argument("--quiet", action="store_true", help="no progress messages")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    from rebot_lerobot.sources.auto import open_source
+
+    try:
+        source = open_source(args.dataset, preset=args.preset)
+        episodes = [source.load(i) for i in args.episode]
+        if len(episodes) > 1 and not args.shared_scene:
+            print("several --episode values need --shared-scene (one camera for all)", file=sys.stderr)
+            return 1
+        result = register(episodes, args.camera, args.init, RegistrationConfig(), args.cache, log=not args.quiet)
+        args.out.mkdir(parents=True, exist_ok=True)
+        result.calibration.save(args.out / "camera.json")
+        camera = str(result.calibration.extra.get("camera") or args.camera)
+        sheets = []
+        for k, episode in enumerate(episodes):
+            frames = episode.cameras[camera]
+            if result.twin_masks:
+                index, masks = result.frames[k], None
+            else:  # answered from the cache: render the twin again (no region or gripper evidence)
+                index, masks = twin_masks_for(episode, result.calibration)
+            wanted = set(index.tolist())
+            video = np.stack([f for i, f in enumerate(frames) if i in wanted])
+            if masks is None:
+                overlays = overlay_frames(result, video, k)
+            else:
+                overlays = np.stack([draw_overlay(f, m) for f, m in zip(video, masks, strict=True)])
+            sheets.append(tile(overlays, label=episode.episode_id))
+            if args.mp4:
+                name = f"overlay_{k}.mp4" if len(episodes) > 1 else "overlay.mp4"
+                write_mp4(args.out / name, overlays, episode.fps)
+        sheet = np.vstack(sheets) if len({s.shape[1] for s in sheets}) == 1 else sheets[0]
+        cv2.imwrite(str(args.out / "overlay.png"), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR))
+    except RebotError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    print(json.dumps({**result.summary(), "per_episode": result.per_episode}, indent=2, default=float))
+    if not result.confident:
+        print("registration NOT confident: " + "; ".join(result.reasons), file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,270 @@
+"""Twin-to-video registration: silhouettes, gripper tracking, PnP, time offset, camera.json, failures.
+
+The end-to-end test renders a twin video from a KNOWN camera (SimplerEnv's Bridge camera, perturbed)
+with a scripted WidowX pick-and-place, one frame behind the states, and registers it back from the
+preset. Everything is at 320x240 or below to keep the suite fast.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rebot_lerobot.calibrate import (
+    CalibrationError,
+    CameraModel,
+    RegionConfig,
+    RegistrationConfig,
+    RobotSilhouette,
+    fit_camera_to_tip,
+    rasterize,
+    register,
+    render_robot,
+    track_gripper,
+)
+from rebot_lerobot.calibrate.__main__ import main as calibrate_main
+from rebot_lerobot.calibrate.pnp import rotation_matrix
+from rebot_lerobot.episode import Episode
+from rebot_lerobot.frames import ArrayFrames
+from rebot_lerobot.replay.controller import track_states
+from rebot_lerobot.replay.scripted import scripted_pick_place
+from rebot_lerobot.twin.camera import CameraCalibration, camera_preset
+from rebot_lerobot.twin.robots import RobotError
+from rebot_lerobot.twin.scene import Scene, SceneConfig
+from tests.helpers import write_video
+
+WIDTH, HEIGHT = 320, 240
+TRUE_SHIFT = 1.0
+"""The synthetic video shows at frame t the robot of state t + 1."""
+
+
+def _perturbed(camera: CameraCalibration) -> CameraCalibration:
+    """The preset turned by 1.5 deg, moved by 2 cm and with a 3 % longer focal length."""
+    model = CameraModel(camera)
+    x = np.array([0.012, -0.02, 0.01, 0.015, -0.01, 0.008, 0.03, 0.0])
+    return model.calibration(x)
+
+
+def _textured_background(seed: int = 3) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    coarse = rng.integers(150, 230, size=(HEIGHT // 16, WIDTH // 16, 3)).astype(np.uint8)
+    import cv2
+
+    return cv2.resize(coarse, (WIDTH, HEIGHT), interpolation=cv2.INTER_CUBIC)
+
+
+@pytest.fixture(scope="module")
+def synthetic() -> dict[str, object]:
+    """A scripted episode, the known camera and a twin video of it (robot over a textured background)."""
+    try:
+        return make_synthetic()
+    except RobotError as exc:  # no ../shared/menagerie and no internet to fetch the WidowX model
+        pytest.skip(f"robot model not available: {exc}")
+
+
+def make_synthetic() -> dict[str, object]:
+    """What :func:`synthetic` holds (a plain function so benchmarks and debugging can call it)."""
+    recorded = scripted_pick_place(render_frames=False)
+    truth = _perturbed(camera_preset("simplerenv_bridge").scaled(WIDTH, HEIGHT))
+    scene = Scene(SceneConfig("widowx_250s", table_height_m=-10.0))
+    qpos = track_states(scene, recorded).qpos
+    silhouette = RobotSilhouette(scene)
+    times = np.clip(np.arange(recorded.length) + TRUE_SHIFT, 0, recorded.length - 1)
+    shifted = np.stack([np.interp(times, np.arange(recorded.length), q) for q in qpos.T], axis=1)
+    gripper = np.interp(times, np.arange(recorded.length), recorded.gripper)
+    masks, rgb = render_robot("widowx_250s", truth, shifted, gripper, silhouette, rgb=True)
+    assert rgb is not None
+    background = _textured_background()
+    video = np.where(masks[..., None], rgb, background[None]).astype(np.uint8)
+    episode = replace_frames(recorded, video)
+    return {"episode": episode, "truth": truth, "video": video, "masks": masks, "scene": scene, "qpos": qpos}
+
+
+def replace_frames(episode: Episode, video: np.ndarray, episode_id: str | None = None) -> Episode:
+    """The episode with its camera frames replaced by ``video`` and no calibration."""
+    return Episode(
+        episode_id=episode_id or episode.episode_id,
+        cameras={"image_0": ArrayFrames(video)},
+        action=episode.action,
+        state=episode.state,
+        gripper=episode.gripper,
+        instruction=episode.instruction,
+        fps=episode.fps,
+        robot_type=episode.robot_type,
+        provenance=episode.provenance,
+        action_names=episode.action_names,
+        state_names=episode.state_names,
+        ee_pose=episode.ee_pose,
+    )
+
+
+FAST = RegistrationConfig(
+    evals=(250, 300, 300),
+    loss_frames=10,
+    time_offsets=(-1.0, 0.0, 1.0, 2.0),
+    # The twin renders a grey robot: the real WidowX's black appearance gate does not apply.
+    region=RegionConfig(use_appearance=False),
+)
+
+
+def test_silhouette_rasteriser_matches_mujoco(synthetic: dict[str, object]) -> None:
+    scene = synthetic["scene"]
+    episode: Episode = synthetic["episode"]
+    truth: CameraCalibration = synthetic["truth"]
+    silhouette = RobotSilhouette(scene)
+    frames = np.array([0, 10, 20, 30])
+    qpos = np.asarray(synthetic["qpos"])[frames]
+    posed = silhouette.pose(qpos, episode.gripper[frames])
+    raster = rasterize(posed, truth.K, np.linalg.inv(truth.T_world_from_camera), WIDTH, HEIGHT)
+    exact, _ = render_robot("widowx_250s", truth, qpos, episode.gripper[frames], silhouette)
+    iou = (raster & exact).sum() / (raster | exact).sum()
+    assert iou > 0.9
+    assert (exact & ~raster).sum() < 0.02 * exact.sum()  # convex pieces contain the mesh
+
+
+def test_gripper_tracker_recovers_a_shift(synthetic: dict[str, object]) -> None:
+    scene = synthetic["scene"]
+    episode: Episode = synthetic["episode"]
+    truth: CameraCalibration = synthetic["truth"]
+    silhouette = RobotSilhouette(scene)
+    frames = np.arange(0, 32, 4)
+    posed = silhouette.pose(np.asarray(synthetic["qpos"])[frames], episode.gripper[frames])
+    T = np.linalg.inv(truth.T_world_from_camera)
+    robot = rasterize(posed, truth.K, T, WIDTH, HEIGHT)
+    gripper = rasterize(posed, truth.K, T, WIDTH, HEIGHT, pieces=silhouette.gripper_pieces)
+    shift = np.array([6, -4])
+    region = np.roll(robot, (shift[1], shift[0]), axis=(1, 2))
+    region[:, 200:215, 20:40] = True  # a distant blob does not attract the tracker
+    prior = truth.project(posed.tcp)
+    track = track_gripper(region, gripper, robot, prior)
+    assert track.valid.sum() >= len(frames) - 1
+    error = np.linalg.norm(track.uv[track.valid] - (prior[track.valid] + shift), axis=1)
+    assert np.median(error) < 0.6
+    empty = track_gripper(np.zeros_like(region), gripper, robot, prior)
+    assert not empty.valid.any() and all(reason.startswith("weak match") for reason in empty.reason)
+
+
+def test_pnp_recovers_camera_despite_outliers() -> None:
+    rng = np.random.default_rng(0)
+    truth = camera_preset("simplerenv_bridge")
+    T = 60
+    ee = rng.uniform([0.15, -0.2, 0.02], [0.45, 0.2, 0.25], size=(T, 3))
+    rotations = np.stack([rotation_matrix(rng.normal(0, 0.3, 3)) for _ in range(T)])
+    tip = np.array([0.0, 0.0, 0.02])
+    true_offset = np.array([0.004, -0.003, 0.005])
+    uv = truth.project(ee + np.einsum("tij,j->ti", rotations, tip + true_offset)) + rng.normal(0, 0.5, (T, 2))
+    outliers = rng.random(T) < 0.25
+    uv[outliers] += rng.uniform(-80, 80, size=(outliers.sum(), 2))
+    start = CameraModel(truth).calibration(np.array([0.04, -0.03, 0.02, 0.04, -0.03, 0.03, 0.05, 0.0]))
+    model = CameraModel(start)
+    fit = fit_camera_to_tip(model, np.zeros(8), ee, rotations, tip, uv, np.ones(T, dtype=bool), inlier_px=6.0)
+    found = model.calibration(fit.x)
+    assert np.linalg.norm(found.T_world_from_camera[:3, 3] - truth.T_world_from_camera[:3, 3]) < 0.005
+    delta = found.T_world_from_camera[:3, :3].T @ truth.T_world_from_camera[:3, :3]
+    assert np.degrees(np.arccos(np.clip((np.trace(delta) - 1) / 2, -1, 1))) < 0.3
+    assert abs(found.K[0, 0] / truth.K[0, 0] - 1) < 0.01
+    assert np.abs(fit.offset_m - true_offset).max() < 0.003
+    assert not fit.inliers[outliers].any() and fit.inliers[~outliers].mean() > 0.95
+    assert fit.median_px < 1.5
+
+
+def test_registration_recovers_known_camera_and_time_offset(synthetic: dict[str, object], tmp_path: Path) -> None:
+    episode: Episode = synthetic["episode"]
+    truth: CameraCalibration = synthetic["truth"]
+    result = register(episode, "image_0", init="simplerenv_bridge", config=FAST, cache_dir=tmp_path / "cache")
+    found = result.calibration
+    position_error = np.linalg.norm(found.T_world_from_camera[:3, 3] - truth.T_world_from_camera[:3, 3])
+    delta = found.T_world_from_camera[:3, :3].T @ truth.T_world_from_camera[:3, :3]
+    angle = np.degrees(np.arccos(np.clip((np.trace(delta) - 1) / 2, -1, 1)))
+    initial_error = np.linalg.norm(result.initial.T_world_from_camera[:3, 3] - truth.T_world_from_camera[:3, 3])
+    assert initial_error > 0.015  # the start really is off
+    assert position_error < 0.01, position_error
+    assert angle < 1.0, angle
+    assert found.extra["time_offset_frames"] == TRUE_SHIFT
+    assert result.silhouette_iou > 0.9 and result.silhouette_iou > result.initial_iou
+    assert result.reprojection_px_median < 2.0 < result.initial_reprojection_px_median
+    assert result.confident and found.extra["confident"] is True
+
+    # camera.json round trip keeps the quality figures
+    path = tmp_path / "camera.json"
+    found.save(path)
+    loaded = CameraCalibration.load(path)
+    np.testing.assert_allclose(loaded.K, found.K)
+    np.testing.assert_allclose(loaded.T_world_from_camera, found.T_world_from_camera)
+    for key in ("ee_offset_m", "time_offset_frames", "silhouette_iou", "reprojection_px_median", "confident",
+                "method", "init"):  # fmt: skip
+        assert loaded.extra[key] == json.loads(json.dumps(found.extra[key]))
+    assert len(loaded.extra["ee_offset_m"]) == 3 and loaded.extra["init"] == "simplerenv_bridge"
+
+    # the second call is answered from the cache
+    again = register(episode, "image_0", init="simplerenv_bridge", config=FAST, cache_dir=tmp_path / "cache")
+    assert again.cached and again.silhouette_iou == pytest.approx(result.silhouette_iou, abs=1e-4)
+    np.testing.assert_allclose(again.calibration.T_world_from_camera, found.T_world_from_camera)
+
+
+def test_mismatched_motion_is_flagged_and_cli_exits_non_zero(synthetic: dict[str, object], tmp_path: Path) -> None:
+    # The video of one trajectory with the states of another: no camera explains it.
+    video = np.asarray(synthetic["video"])[:, ::2, ::2].copy()
+    other = scripted_pick_place(pick_xy_m=(0.24, -0.14), place_xy_m=(0.36, 0.12), render_frames=False)
+    folder = tmp_path / "samples" / "episode_0"
+    folder.mkdir(parents=True)
+    length = 20  # enough frames to fit, few enough to be quick
+    annotation = {
+        "texts": [other.instruction],
+        "episode_id": "0",
+        "state": other.state[:length].tolist(),
+        "action": other.action[: length - 1].tolist(),
+        "continuous_gripper_state": other.gripper[:length].tolist(),
+    }
+    (folder / "annotation.json").write_text(json.dumps(annotation))
+    write_video(folder / "rgb.mp4", video[:length])
+    out = tmp_path / "out"
+    code = calibrate_main([str(tmp_path / "samples"), "--episode", "0", "--out", str(out), "--quiet"])
+    assert code == 2
+    saved = CameraCalibration.load(out / "camera.json")
+    assert saved.extra["confident"] is False and saved.extra["reasons"]
+    assert (out / "overlay.png").stat().st_size > 1000
+
+
+def test_errors_name_the_problem(synthetic: dict[str, object]) -> None:
+    episode: Episode = synthetic["episode"]
+    with pytest.raises(CalibrationError, match="no camera 'top'"):
+        register(episode, "top", config=FAST)
+    still = replace_frames(episode, np.repeat(np.asarray(synthetic["video"])[:1], episode.length, axis=0))
+    with pytest.raises(CalibrationError, match="moving robot"):
+        register(still, "image_0", config=replace(FAST, region=RegionConfig(use_appearance=False)))
+    with pytest.raises(CalibrationError, match="unknown initial camera"):
+        register(episode, "image_0", init="no_such_preset", config=FAST)
+
+
+def test_joint_fit_over_episodes_of_one_scene(synthetic: dict[str, object]) -> None:
+    episode: Episode = synthetic["episode"]
+    video = np.asarray(synthetic["video"])
+    second = replace_frames(episode, video, episode_id="scripted/pick_place_again")
+    quick = replace(FAST, levels=(80,), evals=(80,), time_offsets=(), loss_frames=8, max_frames=12)
+    result = register([episode, second], "image_0", init="simplerenv_bridge", config=quick)
+    assert result.episodes == [episode.episode_id, second.episode_id]
+    assert len(result.per_episode) == 2 and len(result.twin_masks) == 2
+    assert result.per_episode[0]["silhouette_iou"] == pytest.approx(result.per_episode[1]["silhouette_iou"])
+    assert result.silhouette_iou > result.initial_iou
+    with pytest.raises(CalibrationError, match="share a robot type"):
+        register([episode, _droid_like(episode)], "image_0", config=quick)
+
+
+def _droid_like(episode: Episode) -> Episode:
+    """An episode of another robot type (only its type matters: registration refuses to mix)."""
+    return Episode(
+        episode_id="other",
+        cameras=dict(episode.cameras),
+        action=np.zeros((episode.length, 8)),
+        state=np.zeros((episode.length, 8)),
+        gripper=episode.gripper,
+        instruction="x",
+        fps=episode.fps,
+        robot_type="franka_panda_robotiq_2f85",
+        provenance=episode.provenance,
+    )
