@@ -15,12 +15,11 @@ Rejected replays are counted by reason and skipped. Memory holds one episode at 
 from __future__ import annotations
 
 import hashlib
-import json
 import logging
 import time
 from collections import Counter
-from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -562,18 +561,6 @@ def run(
 
         write_report(report_dir, config, summary)
     return summary
-
-
-def config_to_json(config: SynthConfig) -> str:
-    return json.dumps(asdict(config), indent=2)
-
-
-def parse_list(text: str | Sequence[str] | None) -> list[str]:
-    if text is None:
-        return []
-    if isinstance(text, str):
-        return [t.strip() for t in text.split(",") if t.strip()]
-    return list(text)
 
 
 __all__ = ["PipelineError", "RunSummary", "SynthConfig", "Variant", "run", "variants_for"]

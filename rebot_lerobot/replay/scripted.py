@@ -17,9 +17,6 @@ from rebot_lerobot.replay.controller import matrix_to_rpy, rpy_to_matrix
 from rebot_lerobot.sources.samples import BRIDGE_ACTION_NAMES, BRIDGE_STATE_NAMES
 from rebot_lerobot.twin.camera import camera_preset
 
-GRIPPER_DOWN_RPY = np.array([np.pi, 0.0, 0.0])
-"""Bridge's end-effector orientation with the gripper pointing straight down."""
-
 
 def _segment(start: np.ndarray, stop: np.ndarray, frames: int) -> np.ndarray:
     return start + (stop - start) * np.linspace(0, 1, frames + 1)[1:, None]

@@ -1,0 +1,57 @@
+"""Pinhole camera model, camera.json round trip and presets."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rebot_lerobot.twin.camera import (
+    CameraCalibration,
+    CameraError,
+    camera_preset,
+    look_at_camera,
+    simplerenv_bridge_camera,
+)
+from tests.conftest import shared_path
+
+
+def test_json_round_trip_keeps_extra_fields(tmp_path: Path) -> None:
+    camera = look_at_camera(np.array([0.5, -0.5, 0.5]), np.array([0.3, 0.0, 0.0]), 320, 240, 50.0)
+    camera.extra.update({"silhouette_iou": 0.83, "confident": True})
+    camera.save(tmp_path / "camera.json")
+    loaded = CameraCalibration.load(tmp_path / "camera.json")
+    np.testing.assert_allclose(loaded.K, camera.K)
+    np.testing.assert_allclose(loaded.T_world_from_camera, camera.T_world_from_camera)
+    assert loaded.extra == {"silhouette_iou": 0.83, "confident": True}
+
+
+def test_projection_of_the_look_at_target_is_the_image_centre_and_behind_is_nan() -> None:
+    camera = look_at_camera(np.array([0.5, -0.5, 0.5]), np.array([0.3, 0.0, 0.0]), 320, 240, 50.0)
+    uv = camera.project(np.array([[0.3, 0.0, 0.0], [1.5, -2.0, 1.5]]))
+    np.testing.assert_allclose(uv[0], [159.5, 119.5], atol=1e-6)
+    assert np.isnan(uv[1]).all()
+    half = camera.scaled(160, 120)
+    np.testing.assert_allclose(half.project(np.array([[0.3, 0.0, 0.0]]))[0], [79.75, 59.75], atol=1e-6)
+
+
+def test_invalid_calibrations_are_rejected(tmp_path: Path) -> None:
+    with pytest.raises(CameraError, match="focal"):
+        CameraCalibration(64, 48, np.zeros((3, 3)), np.eye(4))
+    with pytest.raises(CameraError, match="rotation"):
+        CameraCalibration(64, 48, np.diag([50.0, 50.0, 1.0]), np.diag([1.0, 1.0, -1.0, 1.0]))
+    (tmp_path / "bad.json").write_text('{"width": 64}')
+    with pytest.raises(CameraError, match="lacks"):
+        CameraCalibration.load(tmp_path / "bad.json")
+    with pytest.raises(CameraError, match="unknown camera preset"):
+        camera_preset("gopro")
+
+
+def test_builtin_bridge_preset_equals_the_shared_simplerenv_file() -> None:
+    shared = simplerenv_bridge_camera(shared_path("data", "simplerenv", "bridge_camera_params.json"))
+    builtin = camera_preset("simplerenv_bridge")
+    np.testing.assert_allclose(shared.T_world_from_camera, builtin.T_world_from_camera)
+    np.testing.assert_allclose(shared.K, builtin.K)
+    # the camera looks down at the workspace in front of the robot
+    assert builtin.T_world_from_camera[2, 2] < -0.5 and builtin.project(np.array([[0.3, 0.0, 0.0]]))[0][1] > 0
