@@ -30,7 +30,8 @@ SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--calibration", default=None, help="camera.json folder from rebot_lerobot.calibrate")
+    parser.add_argument("--calibration", default=None, help="'auto' or a camera.json folder (rebot_lerobot.calibrate)")
+    parser.add_argument("--datasets", default="bridge,droid", help="which shared samples: bridge, droid or both")
     parser.add_argument("--episodes", default=None)
     parser.add_argument("--out", type=Path, default=Path("outputs/background_residue"))
     args = parser.parse_args()
@@ -39,7 +40,10 @@ def main() -> None:
 
     selection = parse_episode_selection(args.episodes)
     print("episode                 camera            removed %  residue %  segment s/frame  inpaint s/frame")
+    wanted = args.datasets.split(",")
     for root, preset in ((SHARED / "bridge_v2", "bridge"), (SHARED / "droid", "droid")):
+        if preset not in wanted:
+            continue
         source = SamplesSource(root, preset, selection)
         for index in source.episode_indices():
             episode = source.load(index)
