@@ -37,7 +37,7 @@ def time_renders(robot_episode, camera, label: str, frames: int = 20) -> None:  
 
 
 def main() -> None:
-    episode = scripted_pick_place(render_frames=False)
+    episode = scripted_pick_place()
     time_renders(episode, camera_preset("simplerenv_bridge"), "WidowX 640x480")
     from rebot_lerobot.sources.samples import SamplesSource
 

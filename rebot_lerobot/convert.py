@@ -73,7 +73,6 @@ def convert(
     video: VideoSettings | None = None,
     skip_invalid: bool = False,
     progress: bool = True,
-    stop_after: int | None = None,
 ) -> ConvertSummary:
     """Write every selected episode of ``source`` to a LeRobot v3 dataset at ``out``.
 
@@ -85,11 +84,9 @@ def convert(
         video: Video encoding settings.
         skip_invalid: Skip episodes that fail validation or decoding (reported) instead of stopping.
         progress: Show a progress bar.
-        stop_after: Stop after writing this many episodes without finalizing, as an interruption
-            would (used by tests and to convert in several sittings).
 
     Returns:
-        The summary; ``out`` is complete unless ``stop_after`` stopped the run.
+        The summary; ``out`` is complete.
 
     Raises:
         EpisodeError: An episode is invalid and ``skip_invalid`` is off; earlier episodes are kept.
@@ -109,10 +106,6 @@ def convert(
             summary.episodes_resumed += 1
             bar.update()
             continue
-        if stop_after is not None and summary.episodes_written >= stop_after:
-            bar.close()
-            summary.seconds = time.perf_counter() - started
-            return summary
         try:
             episode = source.load(index)
             summary.frames += sink.write(episode, order)

@@ -14,6 +14,7 @@ Rejected replays are counted by reason and skipped. Memory holds one episode at 
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import logging
 import time
@@ -27,7 +28,7 @@ import numpy as np
 from rebot_lerobot.episode import Episode, Provenance
 from rebot_lerobot.errors import RebotError
 from rebot_lerobot.frames import ArrayFrames
-from rebot_lerobot.replay.env import ReplayEnv, ReplayResult, default_cameras, plan_replay
+from rebot_lerobot.replay.env import ReplayEnv, ReplayPlan, ReplayResult, default_cameras, plan_replay
 from rebot_lerobot.sinks.lerobot import LeRobotSink, VideoSettings
 from rebot_lerobot.sources.base import EpisodeSource
 from rebot_lerobot.synth.composite import CompositeConfig, ShadowBlob, appearance_gain, composite_frame
@@ -240,9 +241,11 @@ class TwinRender:
     robot_masks: dict[str, np.ndarray]
 
 
-def render_robot_twin(episode: Episode, cameras: dict[str, CameraCalibration], tracking: str) -> TwinRender:
+def render_robot_twin(
+    episode: Episode, cameras: dict[str, CameraCalibration], tracking: str, plan: ReplayPlan | None = None
+) -> TwinRender:
     """Replay without an object, keeping the robot masks per camera (they guide segmentation)."""
-    env = ReplayEnv(episode, object=None, cameras=cameras, tracking=tracking, obs_mode="state")
+    env = ReplayEnv(episode, object=None, cameras=cameras, tracking=tracking, obs_mode="state", plan=plan)
     masks: dict[str, list[np.ndarray]] = {name: [] for name in cameras}
 
     def keep(t: int, observation: dict) -> None:
@@ -307,11 +310,12 @@ def synthesize_variant(
     real: dict[str, np.ndarray],
     config: SynthConfig,
     extra_cameras: dict[str, np.ndarray] | None = None,
+    plan: ReplayPlan | None = None,
 ) -> tuple[Episode | None, ReplayResult, dict[str, object]]:
     """Replay one variant; when accepted, composite every camera and build the synthetic episode."""
     env = ReplayEnv(
         episode, object=variant.object, container=variant.container, cameras=cameras, tracking=config.tracking,
-        obs_mode="state", randomize_object=True,
+        obs_mode="state", randomize_object=True, plan=plan,
     )  # fmt: skip
     layers: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {name: [] for name in cameras}
     object_centers: list[np.ndarray] = []
@@ -363,20 +367,15 @@ def synthesize_variant(
         composited[name] = ArrayFrames(out)
     for name, frames in (extra_cameras or {}).items():
         composited[name] = ArrayFrames(frames)
-    synthetic = Episode(
+    # Same actions, state and robot data as the source; only frames, task and provenance change.
+    synthetic = dataclasses.replace(
+        episode,
         episode_id=f"{episode.episode_id}/rebot_{variant.index}_{variant.object}",
-        cameras=composited,  # type: ignore[arg-type]
-        action=episode.action,
-        state=episode.state,
-        gripper=episode.gripper,
+        cameras=composited,
         instruction=rewrite.text,
-        fps=episode.fps,
-        robot_type=episode.robot_type,
         provenance=Provenance(episode.provenance.source, episode.provenance.episode_index, "synthetic", metadata),
-        action_names=episode.action_names,
-        state_names=episode.state_names,
-        ee_pose=episode.ee_pose,
-        joint_positions=episode.joint_positions,
+        calibration={name: cameras[name] for name in composited if name in cameras},
+        warnings=[],
     )
     return synthetic, result, metadata
 
@@ -409,7 +408,7 @@ def process_episode(
     extra = {}
     if config.keep_uncomposited:
         extra = {name: np.stack(list(f)) for name, f in episode.cameras.items() if name not in cameras}
-    twin = render_robot_twin(episode, cameras, config.tracking)
+    twin = render_robot_twin(episode, cameras, config.tracking, plan)
     if config.background == "inpaint":
         backgrounds = compute_backgrounds(episode, real, cameras, twin, cache_root / "backgrounds")
     else:
@@ -419,7 +418,9 @@ def process_episode(
         order = position * config.per_episode + variant.index
         if sink.is_done(order):
             continue
-        synthetic, result, metadata = synthesize_variant(episode, variant, cameras, backgrounds, real, config, extra)
+        synthetic, result, metadata = synthesize_variant(
+            episode, variant, cameras, backgrounds, real, config, extra, plan
+        )
         entry = {"variant": variant.index, "object": variant.object, "container": variant.container, **metadata}
         if synthetic is None:
             reason = result.validation.reason if result.validation else "no object"
@@ -478,16 +479,31 @@ class RunSummary:
         }
 
 
-def _worker(args: tuple[SynthConfig, list[tuple[int, int]], str | None]) -> list[EpisodeOutcome]:
-    """Worker process: open the source and the shared staging folder, process some episodes."""
-    config, jobs, report_dir = args
+_WORKER: dict[str, object] = {}
+"""Per worker process: the source and the sink, opened once by :func:`_init_worker`."""
+
+
+def _init_worker(config: SynthConfig, report_dir: str | None) -> None:
     from rebot_lerobot.sources.auto import open_source
 
-    source = open_source(config.source, preset=config.preset)
-    sink = LeRobotSink(config.out, repo_id=config.repo_id, mode="resume", run_info=config.run_info(),
-                       video=VideoSettings(config.vcodec, config.crf))  # fmt: skip
-    report = Path(report_dir) if report_dir else None
-    return [process_episode(source, index, position, config, sink, report) for position, index in jobs]
+    _WORKER["config"] = config
+    _WORKER["source"] = open_source(config.source, preset=config.preset)
+    _WORKER["sink"] = LeRobotSink(config.out, repo_id=config.repo_id, mode="resume", run_info=config.run_info(),
+                                  video=VideoSettings(config.vcodec, config.crf))  # fmt: skip
+    _WORKER["report"] = Path(report_dir) if report_dir else None
+
+
+def _worker(job: tuple[int, int]) -> EpisodeOutcome:
+    """Worker process task: one source episode, written to the shared staging folder."""
+    position, index = job
+    return process_episode(
+        _WORKER["source"],
+        index,
+        position,
+        _WORKER["config"],
+        _WORKER["sink"],
+        _WORKER["report"],  # type: ignore[arg-type]
+    )
 
 
 def run(
@@ -541,14 +557,11 @@ def run(
 
         # spawn, not fork: MuJoCo's EGL contexts and torch threads do not survive a fork.
         context = multiprocessing.get_context("spawn")
-        chunks = [jobs[w :: config.workers] for w in range(config.workers)]
-        chunks = [[job] for chunk in chunks for job in chunk]  # one episode per task: balanced and resumable
-        with context.Pool(config.workers) as pool:
-            for outcomes in pool.imap_unordered(
-                _worker, [(config, c, str(report_dir) if report_dir else None) for c in chunks]
-            ):
-                for outcome in outcomes:
-                    account(outcome)
+        report = str(report_dir) if report_dir else None
+        # One episode per task, so the pool balances long and short episodes.
+        with context.Pool(config.workers, initializer=_init_worker, initargs=(config, report)) as pool:
+            for outcome in pool.imap_unordered(_worker, jobs):
+                account(outcome)
     bar.close()
     summary.outcomes.sort(key=lambda o: o.episode_index)
     if sink.finished_orders():

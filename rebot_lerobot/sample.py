@@ -12,6 +12,7 @@ compositing) runs on it exactly as on real data.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -34,27 +35,21 @@ def sample_episode(index: int, seed: int = 0) -> Episode:
     rng = np.random.default_rng([seed, index])
     pick = (float(rng.uniform(0.28, 0.34)), float(rng.uniform(-0.04, 0.06)))
     place = (float(rng.uniform(0.24, 0.30)), float(rng.uniform(-0.14, -0.08)))
-    scripted = scripted_pick_place(pick_xy_m=pick, place_xy_m=place, render_frames=False)
+    scripted = scripted_pick_place(pick_xy_m=pick, place_xy_m=place)
     camera = camera_preset("simplerenv_bridge").scaled(*SAMPLE_IMAGE_SIZE)
     env = ReplayEnv(scripted, object=SAMPLE_OBJECT, cameras={"image_0": camera}, tracking="state",
                     obs_mode="state", table_height_m=0.0, table_texture=True)  # fmt: skip
     frames: list[np.ndarray] = []
     env.replay(seed=index, frame_callback=lambda t, obs: frames.append(env.scene.render("image_0")["rgb"]))
     env.close()
-    return Episode(
+    return dataclasses.replace(
+        scripted,
         episode_id=f"rebot_sample/episode_{index}",
         cameras={"image_0": ArrayFrames(np.stack(frames))},
-        action=scripted.action,
-        state=scripted.state,
-        gripper=scripted.gripper,
         instruction="put the red cube on the table",
-        fps=scripted.fps,
-        robot_type=scripted.robot_type,
         provenance=Provenance("rebot_lerobot.sample", index, "synthetic", {"pick_xy_m": pick, "place_xy_m": place}),
-        action_names=scripted.action_names,
-        state_names=scripted.state_names,
-        ee_pose=scripted.ee_pose,
         calibration={"image_0": camera},
+        warnings=[],
     )
 
 

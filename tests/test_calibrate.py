@@ -7,6 +7,7 @@ preset. Everything is at 320x240 or below to keep the suite fast.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import replace
 from pathlib import Path
@@ -68,7 +69,7 @@ def synthetic() -> dict[str, object]:
 
 def make_synthetic() -> dict[str, object]:
     """What :func:`synthetic` holds (a plain function so benchmarks and debugging can call it)."""
-    recorded = scripted_pick_place(render_frames=False)
+    recorded = scripted_pick_place()
     truth = _perturbed(camera_preset("simplerenv_bridge").scaled(WIDTH, HEIGHT))
     scene = Scene(SceneConfig("widowx_250s", table_height_m=-10.0))
     qpos = track_states(scene, recorded).qpos
@@ -86,19 +87,12 @@ def make_synthetic() -> dict[str, object]:
 
 def replace_frames(episode: Episode, video: np.ndarray, episode_id: str | None = None) -> Episode:
     """The episode with its camera frames replaced by ``video`` and no calibration."""
-    return Episode(
+    return dataclasses.replace(
+        episode,
         episode_id=episode_id or episode.episode_id,
         cameras={"image_0": ArrayFrames(video)},
-        action=episode.action,
-        state=episode.state,
-        gripper=episode.gripper,
-        instruction=episode.instruction,
-        fps=episode.fps,
-        robot_type=episode.robot_type,
-        provenance=episode.provenance,
-        action_names=episode.action_names,
-        state_names=episode.state_names,
-        ee_pose=episode.ee_pose,
+        calibration={},
+        warnings=[],
     )
 
 
@@ -209,7 +203,7 @@ def test_registration_recovers_known_camera_and_time_offset(synthetic: dict[str,
 def test_mismatched_motion_is_flagged_and_cli_exits_non_zero(synthetic: dict[str, object], tmp_path: Path) -> None:
     # The video of one trajectory with the states of another: no camera explains it.
     video = np.asarray(synthetic["video"])[:, ::2, ::2].copy()
-    other = scripted_pick_place(pick_xy_m=(0.24, -0.14), place_xy_m=(0.36, 0.12), render_frames=False)
+    other = scripted_pick_place(pick_xy_m=(0.24, -0.14), place_xy_m=(0.36, 0.12))
     folder = tmp_path / "samples" / "episode_0"
     folder.mkdir(parents=True)
     length = 20  # enough frames to fit, few enough to be quick

@@ -41,7 +41,7 @@ def test_6d_ik_reaches_poses_from_forward_kinematics() -> None:
 
 
 def test_action_integration_reproduces_scripted_states() -> None:
-    episode = scripted_pick_place(render_frames=False)
+    episode = scripted_pick_place()
     scene = Scene(SceneConfig("widowx_250s"))
     tracked = track_states(scene, episode)
     executor = ActionExecutor(scene, tracked.qpos[0])

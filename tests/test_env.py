@@ -20,7 +20,7 @@ REBOT_ENV_IDS = [env_id for env_id in gym.registry if env_id.startswith("rebot/"
 
 @pytest.fixture(scope="module")
 def scripted():  # type: ignore[no-untyped-def]
-    return scripted_pick_place(render_frames=False)
+    return scripted_pick_place()
 
 
 def test_envs_are_registered() -> None:

@@ -118,3 +118,11 @@ def test_config_file_and_bad_config(sample: Path, tmp_path: Path) -> None:
     with pytest.raises(Exception, match="unknown field"):
         SynthConfig.from_file(path)
     assert push_main(["--objects", "green_cube"]) == 1
+
+
+def test_worker_processes_give_the_same_dataset(sample: Path, tmp_path: Path) -> None:
+    serial, parallel = tmp_path / "serial", tmp_path / "parallel"
+    run(config(sample, serial, background="none"), progress=False)
+    summary = run(config(sample, parallel, background="none", workers=2), progress=False)
+    assert summary.synthesized == 2
+    assert episode_table(parallel) == episode_table(serial)

@@ -253,10 +253,7 @@ class RobotSilhouette:
         for t in range(T):
             self.data.qpos[:] = self.model.qpos0
             if len(finger_adr):
-                closure = np.clip(gripper[t], 0.0, 1.0) * (GRIPPER_LEVELS - 1)
-                low = min(int(closure), GRIPPER_LEVELS - 2)
-                w = closure - low
-                self.data.qpos[finger_adr] = (1 - w) * finger_values[low] + w * finger_values[low + 1]
+                self.data.qpos[finger_adr] = finger_qpos(finger_values, gripper[t])
             self.data.qpos[self.scene.arm_qpos_adr] = arm_qpos[t]
             mujoco.mj_kinematics(self.model, self.data)
             xpos = self.data.xpos[self._point_body]
@@ -266,6 +263,14 @@ class RobotSilhouette:
             ee[t] = self.data.site_xpos[self.scene.ee_site_id]
             ee_rotation[t] = self.data.site_xmat[self.scene.ee_site_id].reshape(3, 3)
         return PosedRobot(points, self.piece_slices, tcp, ee, ee_rotation)
+
+
+def finger_qpos(finger_values: np.ndarray, closure: float) -> np.ndarray:
+    """Finger joint values at ``closure`` (0 open .. 1 closed), interpolated in :func:`_finger_table`'s levels."""
+    level = float(np.clip(closure, 0.0, 1.0)) * (GRIPPER_LEVELS - 1)
+    low = min(int(level), GRIPPER_LEVELS - 2)
+    weight = level - low
+    return (1 - weight) * finger_values[low] + weight * finger_values[low + 1]
 
 
 def _finger_table(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
@@ -389,10 +394,7 @@ def render_robot(
         for t in range(len(arm_qpos)):
             scene.data.qpos[:] = scene.model.qpos0
             if len(finger_adr):
-                closure = np.clip(gripper[t], 0.0, 1.0) * (GRIPPER_LEVELS - 1)
-                low = min(int(closure), GRIPPER_LEVELS - 2)
-                w = closure - low
-                scene.data.qpos[finger_adr] = (1 - w) * finger_values[low] + w * finger_values[low + 1]
+                scene.data.qpos[finger_adr] = finger_qpos(finger_values, gripper[t])
             scene.data.qpos[scene.arm_qpos_adr] = arm_qpos[t]
             mujoco.mj_forward(scene.model, scene.data)
             layer = scene.render("calib", hide_table=True)

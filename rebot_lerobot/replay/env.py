@@ -170,6 +170,8 @@ class ReplayEnv(gym.Env):
         object_offset_m: Shift (x, y) of the object from the grasp point, metres (robustness studies;
             a 10 cm shift must make validation reject the replay).
         table_texture: Give the twin's table a procedural texture (for twin videos meant to be seen).
+        plan: The episode's :func:`plan_replay`, when the caller already has it (it is the same for
+            every object, and costs about 0.9 s on a DROID episode); ``table_height_m`` is then unused.
         validation: Thresholds for :meth:`replay`.
         render_mode: Only ``"rgb_array"``.
     """
@@ -193,6 +195,7 @@ class ReplayEnv(gym.Env):
         randomize_object: bool = False,
         object_offset_m: tuple[float, float] = (0.0, 0.0),
         table_texture: bool = False,
+        plan: ReplayPlan | None = None,
         validation: ValidationConfig | None = None,
         render_mode: str | None = "rgb_array",
     ) -> None:
@@ -230,7 +233,7 @@ class ReplayEnv(gym.Env):
         self.object = _resolve(object)
         self.container = _resolve(container)
 
-        self.plan = plan_replay(episode, table_height_m)
+        self.plan = plan if plan is not None else plan_replay(episode, table_height_m)
         placed = []
         if self.object is not None and self.plan.grasp_position_m is not None:
             position = np.array([*(self.plan.grasp_position_m[:2] + object_offset_m), self.plan.table_height_m])

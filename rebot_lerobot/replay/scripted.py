@@ -4,7 +4,9 @@ Used where no real episode is at hand: the default ``rebot/Replay-v0`` env, test
 without ``../shared``. The trajectory (approach, descend, close, lift, carry, lower, open, retreat)
 is given as end-effector poses; actions, state and gripper signal are derived from it exactly as in
 BridgeData (``dp = R_t^T (p_{t+1} - p_t)``, ``R_{t+1} = R_t Rpy(drpy)``, gripper command 1 = open).
-Its camera frames are renders of the twin robot, made lazily when read.
+It carries no video of its own: its camera frames are a plain grey image, which is all a replay
+needs. ``rebot_lerobot.sample`` renders such episodes with a carried object into a real-looking
+sample dataset.
 """
 
 from __future__ import annotations
@@ -28,7 +30,6 @@ def scripted_pick_place(
     grasp_height_m: float = 0.025,
     fps: float = 5.0,
     closed_level: float = 0.6,
-    render_frames: bool = True,
 ) -> Episode:
     """A WidowX pick-and-place episode with the table top at z = 0.
 
@@ -38,7 +39,6 @@ def scripted_pick_place(
         grasp_height_m: End-effector (``ee_gripper_link``) height when grasping, metres.
         fps: Frame rate, Hz.
         closed_level: Gripper closure reached on the object (0..1).
-        render_frames: Give the episode a camera whose frames render the twin (else a plain image).
     """
     above = 0.12
     pick, place = np.array([*pick_xy_m, above]), np.array([*place_xy_m, above])
@@ -78,7 +78,8 @@ def scripted_pick_place(
     action[-1, 6] = 1.0 - command_closed[-1]
     state = np.concatenate([position, rpy, (1.0 - command_closed)[:, None]], axis=1)
     camera = camera_preset("simplerenv_bridge").scaled(320, 240)
-    frames = _twin_frames(position, rotations, gripper, camera) if render_frames else _plain_frames(length, camera)
+    grey = np.full((camera.height, camera.width, 3), 128, dtype=np.uint8)
+    frames = CallableFrames(lambda index: grey, length, camera.height, camera.width)
     return Episode(
         episode_id="scripted/pick_place",
         cameras={"image_0": frames},
@@ -96,27 +97,3 @@ def scripted_pick_place(
         ee_pose=np.concatenate([position, rpy], axis=1),
         calibration={"image_0": camera},
     )
-
-
-def _plain_frames(length: int, camera) -> CallableFrames:  # type: ignore[no-untyped-def]
-    image = np.full((camera.height, camera.width, 3), 128, dtype=np.uint8)
-    return CallableFrames(lambda index: image, length, camera.height, camera.width)
-
-
-def _twin_frames(position: np.ndarray, rotations: list[np.ndarray], gripper: np.ndarray, camera) -> CallableFrames:  # type: ignore[no-untyped-def]
-    cache: dict[str, object] = {}
-
-    def render(index: int) -> np.ndarray:
-        from rebot_lerobot.replay.controller import PoseIK
-        from rebot_lerobot.twin.scene import Scene, SceneConfig
-
-        if "scene" not in cache:
-            scene = Scene(SceneConfig("widowx_250s", {"image_0": camera}, table_height_m=0.0))
-            cache["scene"], cache["ik"], cache["q"] = scene, PoseIK(scene), np.array(scene.robot.home_qpos)
-        scene, ik = cache["scene"], cache["ik"]
-        q = ik.solve(position[index], rotations[index], cache["q"]).qpos  # type: ignore[attr-defined]
-        cache["q"] = q
-        scene.reset(q, float(gripper[index]))  # type: ignore[attr-defined]
-        return scene.render("image_0")["rgb"]  # type: ignore[attr-defined]
-
-    return CallableFrames(render, len(position), camera.height, camera.width)
