@@ -1,7 +1,8 @@
 """Twin-to-video registration figures over the shared Bridge and DROID episodes.
 
 For every shared Bridge episode (camera ``image_0``, 640x480, initial camera: SimplerEnv's preset) and
-every DROID exterior camera (320x192, no preset: global search), prints the silhouette IoU and the
+every DROID exterior camera (320x192, no preset: global search), prints the silhouette IoU (over all
+pixels, and over observable pixels: not where the background has the robot's colour) and the
 median gripper reprojection error before (initial camera, no offsets) and after registration, the
 fitted time offset, ``confident``, and the wall time at the source resolution. Both figures use the same
 evidence for "before" and "after": the real robot region and the gripper track of the final fit (see
@@ -62,7 +63,8 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     rows = []
     header = (
-        f"{'episode':22s} {'camera':16s} {'IoU before':>10s} {'IoU after':>9s} {'reproj before':>13s} "
+        f"{'episode':22s} {'camera':16s} {'IoU before':>10s} {'IoU after':>9s} {'obs before':>10s} {'obs after':>9s} "
+        f"{'reproj before':>13s} "
         f"{'reproj after':>12s} {'dt':>5s} {'conf':>5s} {'target':>6s} {'time s':>7s}"
     )
     print(header)
@@ -90,6 +92,8 @@ def main(argv: list[str] | None = None) -> int:
             "camera": camera,
             "iou_before": round(result.initial_iou, 3),
             "iou_after": round(result.silhouette_iou, 3),
+            "iou_observable_before": result.calibration.extra["initial_silhouette_iou_observable"],
+            "iou_observable_after": result.calibration.extra["silhouette_iou_observable"],
             "reprojection_before_px": round(result.initial_reprojection_px_median, 1),
             "reprojection_after_px": round(result.reprojection_px_median, 1),
             "time_offset_frames": result.calibration.extra["time_offset_frames"],
@@ -102,6 +106,7 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(row)
         print(
             f"{row['episode']:22s} {camera:16s} {row['iou_before']:10.3f} {row['iou_after']:9.3f} "
+            f"{row['iou_observable_before']:10.3f} {row['iou_observable_after']:9.3f} "
             f"{row['reprojection_before_px']:13.1f} {row['reprojection_after_px']:12.1f} "
             f"{row['time_offset_frames']:+5.2f} {result.confident!s:>5s} {'met' if met else 'NOT':>6s} {seconds:7.1f}",
             flush=True,

@@ -262,3 +262,39 @@ def _droid_like(episode: Episode) -> Episode:
         robot_type="franka_panda_robotiq_2f85",
         provenance=episode.provenance,
     )
+
+
+def test_colour_refinement_recovers_the_robot_outline() -> None:
+    """GrabCut around a shifted twin puts the region on the black robot's edges, not the twin's."""
+    from rebot_lerobot.calibrate import refine_robot_region
+
+    background = _textured_background()
+    truth = np.zeros((3, HEIGHT, WIDTH), dtype=bool)
+    for t in range(3):
+        truth[t, 60 + 10 * t : 170 + 10 * t, 120:160] = True  # an arm
+        truth[t, 150 + 10 * t : 175 + 10 * t, 100:180] = True  # a gripper
+    video = np.where(truth[..., None], np.uint8(12), background[None])
+    twin = np.roll(truth, (4, -5), axis=(1, 2))  # calibration error
+    motion = truth & (np.arange(WIDTH)[None, None, :] < 140)  # motion evidence found half of it
+    refined = refine_robot_region(video, motion, twin, "widowx_250s")
+
+    def iou(a: np.ndarray, b: np.ndarray) -> float:
+        return float((a & b).sum() / (a | b).sum())
+
+    assert iou(motion, truth) < 0.6
+    assert iou(refined, truth) > 0.95
+    assert iou(refined, truth) > iou(twin, truth) + 0.1
+
+
+def test_unobservable_mask_is_where_the_background_has_the_robots_colour() -> None:
+    from rebot_lerobot.calibrate import unobservable_mask
+
+    background = _textured_background()
+    background[:40, :80] = 8  # a black panel behind the robot's path
+    twin = np.zeros((6, HEIGHT, WIDTH), dtype=bool)
+    for t in range(6):
+        twin[t, 20:60, 20 + 40 * t : 60 + 40 * t] = True
+    video = np.where(twin[..., None], np.uint8(10), background[None])
+    void = unobservable_mask(video, twin, "widowx_250s")
+    assert void[5:35, 5:75].all()
+    assert not void[60:, :].any() and not void[:, 120:].any()

@@ -24,8 +24,10 @@ from rebot_lerobot.calibrate.track import (
     RegionConfig,
     RobotAppearance,
     TrackerConfig,
+    refine_robot_region,
     segment_robot_region,
     track_gripper,
+    unobservable_mask,
 )
 
 __all__ = [
@@ -47,10 +49,12 @@ __all__ = [
     "global_search",
     "nelder_mead",
     "rasterize",
+    "refine_robot_region",
     "register",
     "render_robot",
     "render_robot_masks",
     "resolve_init",
     "segment_robot_region",
     "track_gripper",
+    "unobservable_mask",
 ]

@@ -23,7 +23,10 @@ Pipeline for one camera of one or several episodes (several = one scene, one sha
    is evaluated for each video-to-state offset in ``time_offsets`` (frames; states interpolated in
    joint space) and the finer levels run at the best one; ``subframe_step`` either side is tried last.
 5. **Quality.** The twin is rendered by MuJoCo (segmentation pass) at the source resolution for every
-   frame: IoU against the real region (summed over frames); the gripper tracked with the final camera
+   frame: IoU against the real region (summed over frames; for the WidowX the region is first refined
+   by colour, :func:`~rebot_lerobot.calibrate.track.refine_robot_region`), over all pixels and over the
+   observable ones (:func:`~rebot_lerobot.calibrate.track.unobservable_mask`: not where the background
+   itself has the robot's colour); ``confident`` uses the all-pixel IoU; the gripper tracked with the final camera
    as prior, the fingertip correction (``ee_offset_m``) fitted with the camera fixed, and the median
    reprojection error of the corrected fingertip point. The initial camera is scored against the same
    region and track. IoU, reprojection and the tracked fraction must pass their thresholds for
@@ -70,8 +73,10 @@ from rebot_lerobot.calibrate.track import (
     RegionConfig,
     TrackerConfig,
     keep_components_near,
+    refine_robot_region,
     segment_robot_region,
     track_gripper,
+    unobservable_mask,
 )
 from rebot_lerobot.episode import Episode
 from rebot_lerobot.replay.controller import track_states
@@ -82,10 +87,17 @@ ROBOT_REGION_DESCRIPTION = (
     "moving foreground (temporal median in Lab leaving out the twin dilated by 4% of the diagonal, "
     "exposure matched, dE hysteresis 10/20) gated by the robot's appearance "
     "(WidowX: L* <= 25 and chroma <= 16; Panda: chroma <= 16), closed inside the foreground, opened "
-    "(thin cables removed), connected components within 10% of the image diagonal of the fitted twin kept whole"
+    "(thin cables removed), connected components within 10% of the image diagonal of the fitted twin kept whole; "
+    "WidowX: then refined by GrabCut in a band of 3% of the diagonal around the twin (motion evidence and "
+    "robot-coloured twin pixels start as probable robot). IoU is reported over all pixels and over observable "
+    "pixels (leaving out where the robot-free background has the robot's colour: black on black)"
 )
 
-CACHE_VERSION = 1
+REFINE_ROBOTS = ("widowx_250s",)
+"""Robots whose real region is refined by colour by default (see ``RegistrationConfig.refine_region``).
+On the shared DROID episodes GrabCut around a poorly fitted Panda made the region worse (IoU 0.39 -> 0.19)."""
+
+CACHE_VERSION = 2
 """Bumped when results change in ways the parameters do not capture."""
 
 DEFAULT_PRESETS: dict[str, str | None] = {"widowx_250s": "simplerenv_bridge", "franka_panda_robotiq_2f85": None}
@@ -121,11 +133,15 @@ class RegistrationConfig:
         exclude_fraction: The background model leaves out the twin dilated by this fraction of the
             image diagonal (else it holds the robot wherever the robot stays most of the time).
         subframe_step: After the whole-frame search, offsets this far either side are tried.
+        refine_region: Refine the real region by colour (:func:`refine_robot_region`) at the finest
+            level and before the quality figures; None = for robots with a distinctive colour only
+            (:data:`REFINE_ROBOTS`: the black WidowX; the white-and-black Panda on white tables is not).
+        refine_band_fraction: Half width of that refinement's band around the twin (diagonal fraction).
     """
 
     levels: tuple[int, ...] = (80, 160, 320)
     evals: tuple[int, ...] = (350, 300, 300)
-    loss_frames: int = 12
+    loss_frames: int = 30
     max_frames: int = 160
     fit_focal: bool = True
     fit_aspect: bool | None = None
@@ -140,6 +156,8 @@ class RegistrationConfig:
     near_fraction: float = 0.1
     exclude_fraction: float = 0.04
     subframe_step: float = 0.25
+    refine_region: bool | None = None
+    refine_band_fraction: float = 0.03
 
     def params(self) -> dict[str, object]:
         return asdict(self)
@@ -194,8 +212,10 @@ class Registration:
         return {
             "episodes": self.episodes,
             "silhouette_iou": round(self.silhouette_iou, 4),
+            "silhouette_iou_observable": self.calibration.extra.get("silhouette_iou_observable"),
             "reprojection_px_median": round(self.reprojection_px_median, 2),
             "initial_iou": round(self.initial_iou, 4),
+            "initial_iou_observable": self.calibration.extra.get("initial_silhouette_iou_observable"),
             "initial_reprojection_px_median": round(self.initial_reprojection_px_median, 2),
             "confident": self.confident,
             "reasons": self.reasons,
@@ -738,14 +758,21 @@ def _register(
     def posed_list(silhouette: RobotSilhouette, shift: float) -> list[PosedRobot]:
         return [_posed_at(silhouette, d, f, shift) for d, f in zip(data, loss_frames, strict=True)]
 
-    def refresh(x: np.ndarray, shift: float) -> list[np.ndarray]:
+    def refresh(x: np.ndarray, shift: float, refine: bool = False) -> list[np.ndarray]:
         # The real region again with the current twin: its background model leaves out where the
-        # twin (dilated) may be, and only components near the twin are kept. Loss-frame regions.
-        for d in data:
+        # twin (dilated) may be, and only components near the twin are kept. Loss-frame regions,
+        # refined by colour at the finest level (where the fit is close enough for the band).
+        out = []
+        for d, f in zip(data, loss_frames, strict=True):
             posed = _posed_at(twin.coarse, d, np.arange(len(d.frames)), shift)
             K, T = model.matrices(x)
-            _update_region(d, rasterize(posed, K, T, W, H), robot_type, config)
-        return [d.region[f] for d, f in zip(data, loss_frames, strict=True)]
+            masks = rasterize(posed, K, T, W, H)
+            _update_region(d, masks, robot_type, config)
+            region = d.region[f]
+            if refine and _refines(config, robot_type):
+                region = refine_robot_region(d.video[f], region, masks[f], robot_type, config.refine_band_fraction)
+            out.append(region)
+        return out
 
     coarse = posed_list(twin.coarse, 0.0)
     centre = np.median(np.concatenate([p.tcp for p in coarse]), axis=0)
@@ -802,7 +829,7 @@ def _register(
     # Coarse silhouette level at offset 0, then the time offset, then the finer levels at that offset.
     shift = 0.0
     for level, evals in enumerate(config.evals):
-        regions = refresh(x, shift)
+        regions = refresh(x, shift, refine=level == len(config.evals) - 1)
         loss = level_loss(level, shift, regions)
         x, value = _refine(loss, x, free, _steps(model, centre, free, 1.0 / (1 + level)), evals)
         say(f"level {config.levels[level]}px, offset {shift:+.2f}: IoU {1 - value:.3f}")
@@ -817,13 +844,17 @@ def _register(
         best = min(scores, key=lambda s: (round(scores[s], 4), abs(s - shift)))
         if best != shift:
             shift = best
-            regions = refresh(x, shift)
+            regions = refresh(x, shift, refine=True)
             x, value = _refine(
                 level_loss(last, shift, regions), x, free, _steps(model, centre, free, 0.3), config.evals[-1] // 2
             )
             say(f"sub-frame offset {shift:+.2f}: IoU {1 - value:.3f}")
 
     return _quality(data, camera, twin, model, x, shift, initial, init_label, method, config, say)
+
+
+def _refines(config: RegistrationConfig, robot_type: str) -> bool:
+    return config.refine_region if config.refine_region is not None else robot_type in REFINE_ROBOTS
 
 
 def _update_region(d: _EpisodeData, twin_masks: np.ndarray, robot_type: str, config: RegistrationConfig) -> None:
@@ -871,6 +902,7 @@ def _quality(
     diagonal = float(np.hypot(W, H))
     robot_type = twin.robot_type
     twin_masks, initial_masks, posed_all, posed_initial = [], [], [], []
+    observable: list[np.ndarray] = []
     for d in data:
         frames = np.arange(len(d.frames))
         posed = _posed_at(twin.fine, d, frames, shift)
@@ -882,6 +914,9 @@ def _quality(
         twin_masks.append(masks)
         initial_masks.append(render_robot_masks(robot_type, initial, d.qpos[d.frames], d.gripper[d.frames], twin.fine))
         _update_region(d, masks, robot_type, config)
+        if _refines(config, robot_type):
+            d.region = refine_robot_region(d.video, d.region, masks, robot_type, config.refine_band_fraction)
+        observable.append(~unobservable_mask(d.video, masks, robot_type))
 
     # Track the gripper with the final camera, fit the tip point's correction (ee_offset_m) with the
     # camera fixed, track again with the corrected point as prior, and measure.
@@ -906,18 +941,28 @@ def _quality(
 
     per_episode, projected = [], []
     inter = union = inter0 = union0 = 0
+    inter_seen = union_seen = inter0_seen = union0_seen = 0
     start = 0
-    for d, masks, masks0, track, posed in zip(data, twin_masks, initial_masks, tracks, posed_all, strict=True):
-        i, u = int((masks & d.region).sum()), int((masks | d.region).sum())
-        i0, u0 = int((masks0 & d.region).sum()), int((masks0 | d.region).sum())
+    for d, masks, masks0, track, posed, seen in zip(
+        data, twin_masks, initial_masks, tracks, posed_all, observable, strict=True
+    ):
+        both, either = masks & d.region, masks | d.region
+        both0, either0 = masks0 & d.region, masks0 | d.region
+        i, u, i0, u0 = int(both.sum()), int(either.sum()), int(both0.sum()), int(either0.sum())
+        si, su = int((both & seen).sum()), int((either & seen).sum())
+        si0, su0 = int((both0 & seen).sum()), int((either0 & seen).sum())
         inter, union, inter0, union0 = inter + i, union + u, inter0 + i0, union0 + u0
+        inter_seen, union_seen = inter_seen + si, union_seen + su
+        inter0_seen, union0_seen = inter0_seen + si0, union0_seen + su0
         r, r0 = residuals[start : start + len(d.frames)], residuals0[start : start + len(d.frames)]
         start += len(d.frames)
         per_episode.append(
             {
                 "episode": d.episode_id,
                 "silhouette_iou": i / max(u, 1),
+                "silhouette_iou_observable": si / max(su, 1),
                 "initial_iou": i0 / max(u0, 1),
+                "initial_iou_observable": si0 / max(su0, 1),
                 "reprojection_px_median": _nanmedian(r),
                 "initial_reprojection_px_median": _nanmedian(r0),
                 "tracked_frames": int(track.valid.sum()),
@@ -926,6 +971,7 @@ def _quality(
         )
         projected.append(calibration.project(tip_points(posed.ee, posed.ee_rotation, twin.tip_m + offset)))
     iou, iou0 = inter / max(union, 1), inter0 / max(union0, 1)
+    iou_seen, iou0_seen = inter_seen / max(union_seen, 1), inter0_seen / max(union0_seen, 1)
     reprojection, reprojection0 = _nanmedian(residuals), _nanmedian(residuals0)
     tracked = float(valid.mean()) if len(valid) else 0.0
     reasons = []
@@ -944,6 +990,7 @@ def _quality(
             "tip_point_m": [round(float(v), 5) for v in twin.tip_m],
             "time_offset_frames": float(shift),
             "silhouette_iou": round(iou, 4),
+            "silhouette_iou_observable": round(iou_seen, 4),
             "reprojection_px_median": _rounded(reprojection),
             "tracked_fraction": round(tracked, 3),
             "confident": confident,
@@ -951,6 +998,7 @@ def _quality(
             "method": "+".join(method),
             "init": init_label,
             "initial_silhouette_iou": round(iou0, 4),
+            "initial_silhouette_iou_observable": round(iou0_seen, 4),
             "initial_reprojection_px_median": _rounded(reprojection0),
             "robot_region": ROBOT_REGION_DESCRIPTION,
             "episodes": [d.episode_id for d in data],

@@ -255,6 +255,101 @@ def segment_robot_region(
     return out
 
 
+def _disk(radius: int) -> np.ndarray:
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+
+
+def robot_coloured(frame: np.ndarray, robot_type: str) -> np.ndarray:
+    """``(H, W)`` bool: pixels of an RGB frame inside the robot's appearance prior (all True if it has none)."""
+    appearance = ROBOT_APPEARANCE.get(robot_type)
+    lightness, chroma = _lab(frame)
+    out = np.ones(frame.shape[:2], dtype=bool)
+    if appearance is not None and appearance.max_lightness is not None:
+        out &= lightness <= appearance.max_lightness
+    if appearance is not None and appearance.max_chroma is not None:
+        out &= chroma <= appearance.max_chroma
+    return out
+
+
+def refine_robot_region(
+    video: np.ndarray,
+    region: np.ndarray,
+    twin_masks: np.ndarray,
+    robot_type: str,
+    band_fraction: float = 0.03,
+    iterations: int = 4,
+) -> np.ndarray:
+    """The real robot region refined by colour: GrabCut in a band around the twin, per frame.
+
+    The motion evidence (``region``) misses the robot where it is still or passes over a similar colour,
+    and bleeds into motion blur and shadows. GrabCut learns colour models of robot and scene in each
+    frame and puts the boundary on the image's colour edges: outside the twin dilated by
+    ``band_fraction`` of the image diagonal is background for sure; inside, the motion evidence and the
+    twin's pixels that have the robot's colour start as "probably robot", the rest as "probably scene".
+    The twin only says where to look and where to start: every pixel is decided by the image.
+
+    Args:
+        video: ``(T, H, W, 3)`` uint8 RGB frames.
+        region: ``(T, H, W)`` bool motion evidence (:func:`segment_robot_region`).
+        twin_masks: ``(T, H, W)`` bool twin silhouettes at the registered camera.
+        robot_type: Selects the appearance prior.
+        band_fraction: Half width of the search band around the twin, fraction of the image diagonal.
+        iterations: GrabCut iterations.
+
+    Returns:
+        ``(T, H, W)`` bool refined region.
+    """
+    T, H, W = region.shape
+    band_px = max(2, round(band_fraction * float(np.hypot(H, W))))
+    kernel = _disk(band_px)
+    out = np.zeros_like(region)
+    for t in range(T):
+        if not twin_masks[t].any():
+            out[t] = region[t]
+            continue
+        band = cv2.dilate(twin_masks[t].astype(np.uint8), kernel) > 0
+        seed = band & (region[t] | (twin_masks[t] & robot_coloured(video[t], robot_type)))
+        if seed.sum() < 20 or (band & ~seed).sum() < 20:
+            out[t] = region[t] & band
+            continue
+        ys, xs = np.nonzero(band)
+        y0, y1 = max(0, ys.min() - 4), min(H, ys.max() + 5)
+        x0, x1 = max(0, xs.min() - 4), min(W, xs.max() + 5)
+        labels = np.full((y1 - y0, x1 - x0), cv2.GC_BGD, dtype=np.uint8)
+        labels[band[y0:y1, x0:x1]] = cv2.GC_PR_BGD
+        labels[seed[y0:y1, x0:x1]] = cv2.GC_PR_FGD
+        image = np.ascontiguousarray(video[t, y0:y1, x0:x1, ::-1])
+        background_model, foreground_model = np.zeros((1, 65)), np.zeros((1, 65))
+        cv2.setRNGSeed(t)  # GrabCut's k-means start draws from OpenCV's global RNG: same input, same region
+        cv2.grabCut(image, labels, None, background_model, foreground_model, iterations, cv2.GC_INIT_WITH_MASK)
+        out[t, y0:y1, x0:x1] = (labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)
+    return out
+
+
+def unobservable_mask(
+    video: np.ndarray, twin_masks: np.ndarray, robot_type: str, margin_fraction: float = 0.04
+) -> np.ndarray:
+    """``(H, W)`` bool: where the robot-free background itself has the robot's colour (black on black).
+
+    There, no image evidence can tell the robot from the scene; quality figures can leave these pixels
+    out (a "void" label) instead of scoring the twin against a guess. The background is the per-pixel
+    temporal median of the frames with the twin (dilated by ``margin_fraction`` of the diagonal) left out.
+    """
+    H, W = twin_masks.shape[1:]
+    kernel = _disk(max(1, round(margin_fraction * float(np.hypot(H, W)))))
+    scale = min(1.0, 320 / max(H, W))
+    w, h = max(8, round(W * scale)), max(8, round(H * scale))
+    small = np.stack([cv2.resize(f, (w, h), interpolation=cv2.INTER_AREA) for f in video]).astype(np.float32)
+    hidden = np.stack(
+        [cv2.resize((cv2.dilate(m.astype(np.uint8), kernel) > 0).astype(np.uint8), (w, h)) > 0 for m in twin_masks]
+    )
+    samples = np.where(hidden[..., None], np.nan, small)
+    seen = ~hidden.all(axis=0)
+    background = np.where(seen[..., None], np.nanmedian(np.where(seen[None, ..., None], samples, 0), axis=0), 255)
+    void = robot_coloured(background.round().astype(np.uint8), robot_type) & seen
+    return cv2.resize(void.astype(np.uint8), (W, H), interpolation=cv2.INTER_NEAREST) > 0
+
+
 @dataclass(frozen=True)
 class TrackerConfig:
     """Parameters of the gripper tracker (lengths as fractions of the image diagonal).
