@@ -21,8 +21,8 @@ import numpy as np
 
 from rebot_lerobot.background.__main__ import debug_strip
 from rebot_lerobot.background.cache import BackgroundStage
-from rebot_lerobot.background.segment import MovingForegroundSegmenter, SegmentHints, TwinGuidedSegmenter
-from rebot_lerobot.pipeline import render_robot_twin, resolve_cameras
+from rebot_lerobot.background.segment import MovingForegroundSegmenter, TwinGuidedSegmenter
+from rebot_lerobot.pipeline import background_hints, render_robot_twin, resolve_cameras
 from rebot_lerobot.sources.samples import SamplesSource
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
@@ -49,17 +49,9 @@ def main() -> None:
             episode = source.load(index)
             cameras = resolve_cameras(episode, args.calibration)
             twin = render_robot_twin(episode, cameras, "state")
-            events = twin.result.plan.events
             for name, calibration in cameras.items():
                 frames = np.stack(list(episode.cameras[name]))
-                track = calibration.project(twin.result.grasp_center_m)
-                point = None
-                if events.t_grasp is not None and np.isfinite(track[events.t_grasp]).all():
-                    point = (float(track[events.t_grasp, 0]), float(track[events.t_grasp, 1]))
-                hints = SegmentHints(
-                    robot_masks=twin.robot_masks[name], object_point=point, object_frame=events.t_grasp or 0,
-                    grasp_frame=events.t_grasp, release_frame=events.t_release, gripper_track=track,
-                )  # fmt: skip
+                hints = background_hints(calibration, twin, name)
                 stage = BackgroundStage(segmenter=TwinGuidedSegmenter())
                 started = time.perf_counter()
                 result = stage.run(frames, episode.episode_id, name, hints)

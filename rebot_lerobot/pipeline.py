@@ -22,6 +22,7 @@ from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -34,6 +35,9 @@ from rebot_lerobot.sources.base import EpisodeSource
 from rebot_lerobot.synth.composite import CompositeConfig, ShadowBlob, appearance_gain, composite_frame
 from rebot_lerobot.synth.instruction import rewrite_instruction
 from rebot_lerobot.twin.camera import CameraCalibration
+
+if TYPE_CHECKING:
+    from rebot_lerobot.background.segment import SegmentHints
 
 logger = logging.getLogger(__name__)
 
@@ -257,6 +261,31 @@ def render_robot_twin(
     return TwinRender(result, {name: np.stack(m) for name, m in masks.items()})
 
 
+def masks_at_video_times(masks: np.ndarray, time_offset_frames: float) -> np.ndarray:
+    """Twin masks ``(T, H, W)`` (at state times) covering the real robot of each video frame.
+
+    Registration fits ``time_offset_frames``: video frame ``t`` shows the robot of state ``t + offset``.
+    Between two states the robot lies within the union of their silhouettes, so frame ``t`` gets the
+    masks of states ``t + floor(offset)`` and ``t + ceil(offset)`` (clamped to the episode).
+    """
+    if time_offset_frames == 0:
+        return masks
+    T = len(masks)
+    index = np.arange(T)
+    low = np.clip(index + int(np.floor(time_offset_frames)), 0, T - 1)
+    high = np.clip(index + int(np.ceil(time_offset_frames)), 0, T - 1)
+    return masks[low] | masks[high]
+
+
+def shift_track(track: np.ndarray, time_offset_frames: float) -> np.ndarray:
+    """A per-frame pixel track ``(T, 2)`` at state times, read at video times ``t + offset`` (interpolated)."""
+    if time_offset_frames == 0:
+        return track
+    grid = np.arange(len(track), dtype=np.float64)
+    times = np.clip(grid + time_offset_frames, 0, len(track) - 1)
+    return np.stack([np.interp(times, grid, track[:, d]) for d in range(track.shape[1])], axis=1)
+
+
 def compute_backgrounds(
     episode: Episode,
     real: dict[str, np.ndarray],
@@ -266,27 +295,37 @@ def compute_backgrounds(
 ) -> dict[str, np.ndarray]:
     """The real background per camera (robot and original object removed), cached per episode."""
     from rebot_lerobot.background.cache import BackgroundCache, BackgroundStage
-    from rebot_lerobot.background.segment import SegmentHints, TwinGuidedSegmenter
+    from rebot_lerobot.background.segment import TwinGuidedSegmenter
 
     stage = BackgroundStage(segmenter=TwinGuidedSegmenter(), cache=BackgroundCache(cache_dir) if cache_dir else None)
+    return {
+        name: stage.run(frames, episode.episode_id, name, background_hints(cameras[name], twin, name)).background
+        for name, frames in real.items()
+    }
+
+
+def background_hints(calibration: CameraCalibration, twin: TwinRender, camera: str) -> SegmentHints:
+    """What the twin tells the segmenter of one camera: robot masks, object prompt, gripper track.
+
+    Masks and track are read at video times (the registration's ``time_offset_frames``); the object
+    prompt is the grasp centre projected at the grasp frame.
+    """
+    from rebot_lerobot.background.segment import SegmentHints
+
     events = twin.result.plan.events
-    out = {}
-    for name, frames in real.items():
-        calibration = cameras[name]
-        track = calibration.project(twin.result.grasp_center_m)
-        point = None
-        if events.t_grasp is not None and np.isfinite(track[events.t_grasp]).all():
-            point = (float(track[events.t_grasp, 0]), float(track[events.t_grasp, 1]))
-        hints = SegmentHints(
-            robot_masks=twin.robot_masks[name],
-            object_point=point,
-            object_frame=events.t_grasp or 0,
-            grasp_frame=events.t_grasp,
-            release_frame=events.t_release,
-            gripper_track=track,
-        )
-        out[name] = stage.run(frames, episode.episode_id, name, hints).background
-    return out
+    shift = float(calibration.extra.get("time_offset_frames", 0.0) or 0.0)
+    track = shift_track(calibration.project(twin.result.grasp_center_m), shift)
+    point = None
+    if events.t_grasp is not None and np.isfinite(track[events.t_grasp]).all():
+        point = (float(track[events.t_grasp, 0]), float(track[events.t_grasp, 1]))
+    return SegmentHints(
+        robot_masks=masks_at_video_times(twin.robot_masks[camera], shift),
+        object_point=point,
+        object_frame=events.t_grasp or 0,
+        grasp_frame=events.t_grasp,
+        release_frame=events.t_release,
+        gripper_track=track,
+    )
 
 
 def _shadow(

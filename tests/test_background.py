@@ -261,6 +261,26 @@ def test_twin_guided_segmenter_adds_attached_evidence() -> None:
         TwinGuidedSegmenter().segment(frames)
 
 
+def test_twin_guided_segmenter_removes_detached_motion_by_default() -> None:
+    """A reflection or shadow of the robot away from it is removed; ``keep_detached=False`` keeps it."""
+    frames, square, _ = square_video()
+    frames = frames.copy()
+    blob = np.zeros_like(square)
+    for t in range(T):
+        x = 4 + t
+        blob[t, H - 10 : H - 4, x : x + 6] = True  # a dark patch crossing the bottom, never near the square
+    frames[blob] = 20
+    twin = square.copy()
+    default = TwinGuidedSegmenter(robot_margin_px=1).segment(frames, SegmentHints(robot_masks=twin))
+    attached = TwinGuidedSegmenter(robot_margin_px=1, keep_detached=False).segment(
+        frames, SegmentHints(robot_masks=twin)
+    )
+    assert not (cv2.dilate(square.any(axis=0).astype(np.uint8), np.ones((5, 5))) > 0)[blob.any(axis=0)].any()
+    assert default[blob].mean() > 0.9
+    assert attached[blob].mean() < 0.1
+    assert default[square].mean() > 0.98 and attached[square].mean() > 0.98
+
+
 def test_optional_backends_refuse_without_weights(tmp_path: Path) -> None:
     with pytest.raises(BackgroundError, match="SAM2 backend unavailable"):
         SAM2Segmenter(checkpoint=tmp_path / "missing.pt")

@@ -9,7 +9,15 @@ import numpy as np
 import pytest
 from lerobot.datasets import LeRobotDataset
 
-from rebot_lerobot.pipeline import SynthConfig, Variant, resolve_cameras, run, synthesize_variant
+from rebot_lerobot.pipeline import (
+    SynthConfig,
+    Variant,
+    masks_at_video_times,
+    resolve_cameras,
+    run,
+    shift_track,
+    synthesize_variant,
+)
 from rebot_lerobot.push import main as push_main
 from rebot_lerobot.sample import write_sample_dataset
 from rebot_lerobot.sinks.lerobot import is_lerobot_dataset, read_provenance, staging_dir_for
@@ -126,3 +134,18 @@ def test_worker_processes_give_the_same_dataset(sample: Path, tmp_path: Path) ->
     summary = run(config(sample, parallel, background="none", workers=2), progress=False)
     assert summary.synthesized == 2
     assert episode_table(parallel) == episode_table(serial)
+
+
+def test_registered_time_offset_moves_the_removal_masks_and_track() -> None:
+    """Video frame t shows the robot of state t + offset: its removal mask covers both neighbours."""
+    masks = np.zeros((5, 4, 10), dtype=bool)
+    for t in range(5):
+        masks[t, :, 2 * t] = True  # the robot one column further each state, two columns apart
+    half_back = masks_at_video_times(masks, -0.5)
+    assert half_back[3, :, 4].all() and half_back[3, :, 6].all() and half_back[3].sum() == 8
+    assert np.array_equal(half_back[0], masks[0])  # clamped at the start
+    assert np.array_equal(masks_at_video_times(masks, 1.0)[2], masks[3])
+    assert masks_at_video_times(masks, 0.0) is masks
+    track = np.column_stack([np.arange(5.0) * 10, np.zeros(5)])
+    assert shift_track(track, -0.5)[2, 0] == pytest.approx(15.0)
+    assert shift_track(track, 0.5)[4, 0] == pytest.approx(40.0)  # clamped at the end

@@ -707,18 +707,22 @@ class TwinGuidedSegmenter:
 
     The rendered masks are dilated by ``robot_margin_px`` (calibration error, motion blur) and excluded
     from the background model of the image-evidence segmenter; evidence components that touch the robot
-    (cables, shadows, the robot where the twin misses it) or the prompted object are added. Detached
-    evidence (a moved object without a prompt, a person walking by) is kept only with ``keep_detached``.
+    (cables, shadows, the robot where the twin misses it) or the prompted object are added, and by
+    default so is detached evidence: on the shared Bridge and DROID episodes it is the real robot's
+    reflection in shiny pots, its shadow cast away from it, objects it pushed, and the ghosts of objects
+    it moved; none of these would be caused by the composited sim robot, so they must not stay in the
+    background. A person walking by is removed too (filled from frames where the scene is visible).
 
     Attributes:
         robot_margin_px: Dilation of the rendered robot masks, pixels.
-        keep_detached: Keep evidence components that touch neither robot nor object.
+        keep_detached: Also remove evidence components that touch neither robot nor object (default);
+            False keeps only the attached ones (less to inpaint, but reflections and shadows remain).
         evidence: Video-only segmenter giving the image evidence.
         objects: Segmenter for the prompted object (used when ``hints.object_point`` is set).
     """
 
     robot_margin_px: int = 6
-    keep_detached: bool = False
+    keep_detached: bool = True
     evidence: MovingForegroundSegmenter = field(default_factory=MovingForegroundSegmenter)
     objects: ObjectPointSegmenter = field(default_factory=ObjectPointSegmenter)
 
