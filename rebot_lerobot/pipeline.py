@@ -183,6 +183,10 @@ class EpisodeOutcome:
     report: dict[str, object] = field(default_factory=dict)
 
 
+GUESS_PRESETS = ("droid_exterior", "droid_exterior_1", "droid_exterior_2")
+"""Camera presets that are starting points for registration, not calibrations (warned about when used)."""
+
+
 def resolve_cameras(
     episode: Episode, calibration: str | None, cache_dir: Path | None = None
 ) -> dict[str, CameraCalibration]:
@@ -224,6 +228,14 @@ def resolve_cameras(
                         found[camera] = loaded
                     break
     cameras.update(found)
+    for name, camera in cameras.items():
+        if name in episode.cameras and str(camera.extra.get("preset", "")) in GUESS_PRESETS:
+            logger.warning(
+                "%s/%s: camera is the generic guess %r, not a calibration: the composited robot will not sit "
+                "on the real one. Register it (--calibration auto, or python -m rebot_lerobot.calibrate) or "
+                "give the dataset's extrinsics",
+                episode.episode_id, name, camera.extra["preset"],
+            )  # fmt: skip
     return {
         name: _fit_calibration(c, episode.cameras[name].height, episode.cameras[name].width)
         for name, c in cameras.items()

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -149,3 +151,35 @@ def test_registered_time_offset_moves_the_removal_masks_and_track() -> None:
     track = np.column_stack([np.arange(5.0) * 10, np.zeros(5)])
     assert shift_track(track, -0.5)[2, 0] == pytest.approx(15.0)
     assert shift_track(track, 0.5)[4, 0] == pytest.approx(40.0)  # clamped at the end
+
+
+def test_generic_guess_cameras_are_warned_about(caplog: pytest.LogCaptureFixture) -> None:
+    """DROID's exterior presets are guesses: using one says so; a real calibration is used silently."""
+
+    from rebot_lerobot.episode import Episode, Provenance
+    from rebot_lerobot.frames import ArrayFrames
+    from rebot_lerobot.twin.camera import camera_preset
+
+    T = 4
+    episode = Episode(
+        episode_id="droid/guess",
+        cameras={"exterior_1_left": ArrayFrames(np.zeros((T, 192, 320, 3), dtype=np.uint8))},
+        action=np.zeros((T, 8)),
+        state=np.zeros((T, 8)),
+        gripper=np.zeros(T),
+        instruction="pick up the cup",
+        fps=5.0,
+        robot_type="franka_panda_robotiq_2f85",
+        provenance=Provenance(source="test", episode_index=0, source_format="samples"),
+        joint_positions=np.zeros((T, 7)),
+    )
+    with caplog.at_level(logging.WARNING, logger="rebot_lerobot.pipeline"):
+        cameras = resolve_cameras(episode, None)
+    assert cameras["exterior_1_left"].extra["preset"] == "droid_exterior_1"
+    assert "droid/guess/exterior_1_left" in caplog.text and "generic guess" in caplog.text
+    caplog.clear()
+    calibrated = camera_preset("droid_exterior_1")
+    calibrated.extra = {"confident": True}
+    with caplog.at_level(logging.WARNING, logger="rebot_lerobot.pipeline"):
+        resolve_cameras(dataclasses.replace(episode, calibration={"exterior_1_left": calibrated}), None)
+    assert "generic guess" not in caplog.text

@@ -116,6 +116,7 @@ class RegistrationConfig:
         levels: Long sides (pixels) of the coarse-to-fine silhouette levels.
         evals: Nelder-Mead evaluations per level.
         loss_frames: Frames in the silhouette loss (evenly spaced over frames with robot pixels).
+        search_frames: Of those, the frames that score a global search's candidates.
         max_frames: Frames read per episode (evenly spaced) when it is longer.
         fit_focal: Fit the focal length (else the initial camera's).
         fit_aspect: Fit fy/fx as well; None = only when the initial camera came from a global search.
@@ -142,6 +143,7 @@ class RegistrationConfig:
     levels: tuple[int, ...] = (80, 160, 320)
     evals: tuple[int, ...] = (350, 300, 300)
     loss_frames: int = 30
+    search_frames: int = 12
     max_frames: int = 160
     fit_focal: bool = True
     fit_aspect: bool | None = None
@@ -781,14 +783,17 @@ def _register(
     method = ["silhouette"]
     if initial is None:
         say("no initial camera: global search")
-        raw = [d.region_raw[f] for d, f in zip(data, loss_frames, strict=True)]
+        # The search scores thousands of cameras: a subset of the loss frames is enough to rank them.
+        subset = [_select(np.arange(len(f)), max(3, config.search_frames // len(data))) for f in loss_frames]
+        raw = [d.region_raw[f[i]] for d, f, i in zip(data, loss_frames, subset, strict=True)]
         centres, blobs = [], []
         for d in data:
             posed = _posed_at(twin.coarse, d, np.arange(len(d.frames)), 0.0)
             centres.append(0.5 * (posed.ee + posed.tcp))  # the middle of the black gripper
             blobs.append(dark_blob_track(d.video, d.region_raw))
         track = (np.concatenate(centres), np.concatenate(blobs))
-        initial = global_search(coarse, raw, robot_type, W, H, config.search_focal_factors, blob_track=track)
+        searched = [p.subset(i) for p, i in zip(coarse, subset, strict=True)]
+        initial = global_search(searched, raw, robot_type, W, H, config.search_focal_factors, blob_track=track)
         method.insert(0, "global_search")
     initial.extra.setdefault("preset", init_label)
     model = CameraModel(initial)
