@@ -405,3 +405,28 @@ def test_real_bridge_video_downscaled() -> None:
     right[:, 100:] = True
     region = robot0 & right
     assert psnr(result.background[0][region], late[region]) > 25.0
+
+
+@pytest.mark.robot_models
+@pytest.mark.slow
+def test_cli_on_a_dataset_is_guided_by_the_twin(tmp_path: Path) -> None:
+    """A dataset episode is segmented as the pipeline does it: the replayed twin's masks are removed."""
+    from rebot_lerobot.pipeline import render_robot_twin, resolve_cameras
+    from rebot_lerobot.sample import write_sample_dataset
+    from rebot_lerobot.sources.lerobot import LeRobotSource
+
+    dataset = write_sample_dataset(tmp_path / "sample", num_episodes=1)
+    episode = LeRobotSource(dataset).load(0)
+    camera = next(iter(episode.cameras))
+    cameras = resolve_cameras(episode, None)
+    robot = render_robot_twin(episode, {camera: cameras[camera]}, "state").robot_masks[camera]
+    out_twin, out_video = tmp_path / "twin", tmp_path / "video"
+    assert cli_main([str(dataset), "--camera", camera, "--out", str(out_twin)]) == 0
+    assert cli_main([str(dataset), "--camera", camera, "--guide", "video", "--out", str(out_video)]) == 0
+    assert json.loads((out_twin / "meta.json").read_text())["guide"] == "twin"
+    assert json.loads((out_video / "meta.json").read_text())["guide"] == "video"
+    masks = np.stack(
+        [cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) == 255 for p in sorted((out_twin / "masks").glob("*.png"))]
+    )
+    assert masks.shape == robot.shape
+    assert masks[robot].mean() > 0.99  # every rendered robot pixel is removed

@@ -6,6 +6,12 @@ Usage::
     python -m rebot_lerobot.background /data/my_lerobot_dataset --episode 3 --camera image_0 --out /tmp/bg
 
 ``SRC`` is a video file (any format FFmpeg reads) or a LeRobot dataset folder (``meta/info.json``).
+A video file is segmented from the video alone (moving foreground). A dataset episode is segmented the
+way the synthesis pipeline does it (``--guide twin``, the default there): the robot-only twin is
+replayed from the recorded states and rendered with the camera's calibration (the dataset's own, a
+preset, ``--calibration auto`` or a folder of ``camera.json`` files), and its masks, the object prompt
+at the grasp and the gripper track guide :class:`TwinGuidedSegmenter`; ``--guide video`` ignores the
+robot data. A camera without a calibration (a wrist camera) falls back to the video-only path.
 Writes into ``--out``:
 
 * ``background.mp4``: the background video (libx264, yuv420p, crf 18; lossy, for viewing);
@@ -30,6 +36,8 @@ import numpy as np
 
 from rebot_lerobot.background import BackgroundError
 from rebot_lerobot.background.cache import BackgroundCache, BackgroundStage
+from rebot_lerobot.background.segment import SegmentHints, TwinGuidedSegmenter
+from rebot_lerobot.episode import Episode
 from rebot_lerobot.errors import RebotError, SourceError
 from rebot_lerobot.frames import VideoFileFrames
 from rebot_lerobot.video import write_mp4
@@ -39,7 +47,7 @@ STRIP_TILE_WIDTH = 320
 """Width in pixels of one tile of the debug strip (frames are downscaled to it)."""
 
 
-def load_frames(source: Path, episode: int, camera: str | None) -> tuple[np.ndarray, float, str, str]:
+def load_frames(source: Path, episode: int, camera: str | None) -> tuple[np.ndarray, float, str, str, Episode | None]:
     """Frames of ``source``.
 
     Args:
@@ -49,7 +57,7 @@ def load_frames(source: Path, episode: int, camera: str | None) -> tuple[np.ndar
             ``None`` takes the first camera.
 
     Returns:
-        ``(frames (T, H, W, 3) uint8, fps, episode id, camera key)``.
+        ``(frames (T, H, W, 3) uint8, fps, episode id, camera key, the episode or None for a video file)``.
 
     Raises:
         SourceError: The path does not exist, or the camera is unknown.
@@ -57,7 +65,7 @@ def load_frames(source: Path, episode: int, camera: str | None) -> tuple[np.ndar
     """
     if source.is_file():
         frames = VideoFileFrames(source, episode=source.stem, field="video")
-        return np.stack(list(frames)), float(frames.fps), source.stem, "video"
+        return np.stack(list(frames)), float(frames.fps), source.stem, "video", None
     if source.is_dir():
         if not (source / "meta" / "info.json").is_file():  # checked before the (slow) lerobot import
             raise SourceError(f"{source} is not a LeRobot dataset (no meta/info.json)")
@@ -72,8 +80,19 @@ def load_frames(source: Path, episode: int, camera: str | None) -> tuple[np.ndar
         key = next(iter(loaded.cameras)) if camera is None else camera.removeprefix("observation.images.")
         if key not in loaded.cameras:
             raise SourceError(f"camera {camera!r} not in {source}; cameras: {', '.join(loaded.cameras)}")
-        return np.stack(list(loaded.cameras[key])), float(loaded.fps), loaded.episode_id, key
+        return np.stack(list(loaded.cameras[key])), float(loaded.fps), loaded.episode_id, key, loaded
     raise SourceError(f"source not found: {source} is neither a video file nor a LeRobot dataset folder")
+
+
+def twin_guidance(episode: Episode, camera: str, calibration: str | None) -> SegmentHints | None:
+    """Segmentation hints from the robot-only twin for one camera, or None when it has no calibration."""
+    from rebot_lerobot.pipeline import background_hints, render_robot_twin, resolve_cameras
+
+    cameras = resolve_cameras(episode, calibration)
+    if camera not in cameras:
+        return None
+    twin = render_robot_twin(episode, {camera: cameras[camera]}, "state")
+    return background_hints(cameras[camera], twin, camera)
 
 
 def overlay(frame: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -127,13 +146,22 @@ def write_outputs(
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="python -m rebot_lerobot.background",
-        description="Remove the real robot and the objects it moves from a real robot video (video-only).",
+        description="Remove the real robot and the objects it moves from a real robot video.",
     )
     parser.add_argument("source", type=Path, help="video file, or LeRobot dataset folder")
     parser.add_argument("--episode", type=int, default=0, help="episode index (datasets; default 0)")
     parser.add_argument("--camera", default=None, help="camera key (datasets; default: the first camera)")
     parser.add_argument("--out", type=Path, required=True, help="output folder")
     parser.add_argument("--cache", type=Path, default=None, help="background cache folder (reused across runs)")
+    parser.add_argument(
+        "--guide", choices=("twin", "video"), default="twin",
+        help="datasets: guide segmentation by the replayed twin (default) or use the video alone",
+    )  # fmt: skip
+    parser.add_argument(
+        "--calibration", default=None,
+        help="datasets, --guide twin: 'auto' (register now) or a folder of camera.json files; default: "
+        "the dataset's calibration, else the robot's preset camera",
+    )  # fmt: skip
     return parser
 
 
@@ -141,11 +169,17 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         start = time.perf_counter()
-        video, fps, episode_id, camera = load_frames(args.source, args.episode, args.camera)
+        video, fps, episode_id, camera, episode = load_frames(args.source, args.episode, args.camera)
         decoded = time.perf_counter() - start
-        stage = BackgroundStage(cache=BackgroundCache(args.cache) if args.cache else None)
-        result = stage.run(video, episode=episode_id, camera=camera)
-        meta = {**result.meta, "source": str(args.source), "fps": fps}
+        hints = None
+        if episode is not None and args.guide == "twin":
+            hints = twin_guidance(episode, camera, args.calibration)
+            if hints is None:
+                print(f"note: camera {camera!r} has no calibration (a wrist camera?): video-only segmentation")
+        cache = BackgroundCache(args.cache) if args.cache else None
+        stage = BackgroundStage(cache=cache) if hints is None else BackgroundStage(TwinGuidedSegmenter(), cache=cache)
+        result = stage.run(video, episode=episode_id, camera=camera, hints=hints)
+        meta = {**result.meta, "source": str(args.source), "fps": fps, "guide": "twin" if hints else "video"}
         meta.setdefault("timings", {})["decode_s"] = round(decoded, 4)
         write_outputs(args.out, video, result.background, result.masks, meta, fps)
     except RebotError as exc:
