@@ -70,9 +70,10 @@ class SynthConfig:
         background: ``inpaint`` (remove robot and object from the real video) or ``none`` (use the
             real frames as they are; only for debugging).
         background_cache: Folder of cached backgrounds (default ``<out>.rebot-cache``).
-        calibration: ``None`` (episode calibration or presets), ``"auto"`` (register each camera
-            with ``rebot_lerobot.calibrate``; only confident fits are used) or a folder of
-            ``camera.json`` files (see :func:`resolve_cameras`).
+        calibration: ``"auto"`` (default: register each camera the episode does not calibrate itself
+            with ``rebot_lerobot.calibrate``, cached; only confident fits are used), ``"preset"``
+            (the episode's calibration, else the robot's preset camera, no registration) or a folder
+            of ``camera.json`` files (see :func:`resolve_cameras`).
         keep_uncomposited: Keep cameras that cannot be composited (no calibration, e.g. a wrist
             camera) with their real frames; by default they are left out, since their real frames
             would still show the original object.
@@ -99,7 +100,7 @@ class SynthConfig:
     tracking: str = "state"
     background: str = "inpaint"
     background_cache: str | None = None
-    calibration: str | None = None
+    calibration: str | None = "auto"
     keep_uncomposited: bool = False
     shadow_strength: float = 0.25
     appearance_match: bool = False
@@ -194,10 +195,11 @@ def resolve_cameras(
 
     Args:
         episode: The source episode.
-        calibration: ``None`` (the episode's own calibration, else robot presets), ``"auto"``
-            (register every camera now with :mod:`rebot_lerobot.calibrate`, cached in ``cache_dir``),
-            or a folder of ``camera.json`` files from ``python -m rebot_lerobot.calibrate``, laid out
-            as ``<dir>/<episode id with / as _>/<camera>/camera.json`` or ``<dir>/<camera>.json``.
+        calibration: ``None`` or ``"preset"`` (the episode's own calibration, else robot presets),
+            ``"auto"`` (register every camera the episode does not calibrate itself, now, with
+            :mod:`rebot_lerobot.calibrate`, cached in ``cache_dir``), or a folder of ``camera.json``
+            files from ``python -m rebot_lerobot.calibrate``, laid out as
+            ``<dir>/<episode id with / as _>/<camera>/camera.json`` or ``<dir>/<camera>.json``.
         cache_dir: Registration cache for ``"auto"``.
 
     A registration that is not confident is never used: the preset stays, with a warning. Cameras
@@ -209,14 +211,16 @@ def resolve_cameras(
         from rebot_lerobot.calibrate.fit import register
 
         for camera in list(cameras):
+            if camera in episode.calibration or camera not in episode.cameras:
+                continue  # the dataset's own calibration is trusted
             result = register(episode, camera, "preset", cache_dir=cache_dir)
             if result.confident:
                 found[camera] = result.calibration
             else:
                 logger.warning("%s/%s: registration not confident (%s); using the preset camera",
                                episode.episode_id, camera, "; ".join(result.reasons))  # fmt: skip
-    elif calibration is not None:
-        root = Path(calibration)
+    elif calibration not in (None, "preset"):
+        root = Path(str(calibration))
         safe_id = episode.episode_id.replace("/", "_")
         for camera in episode.cameras:
             for candidate in (root / safe_id / camera / "camera.json", root / f"{camera}.json"):

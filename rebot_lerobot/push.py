@@ -50,7 +50,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--tracking", choices=("state", "action"), help="twin follows states (default) or actions")
     parser.add_argument(
         "--calibration",
-        help="'auto' (register each camera now) or a folder of camera.json from rebot_lerobot.calibrate",
+        help="'auto' (default: register each camera the source does not calibrate, cached), 'preset' "
+        "(the robot's preset camera, no registration) or a folder of camera.json from rebot_lerobot.calibrate",
     )
     parser.add_argument("--background", choices=("inpaint", "none"), help="real background (default inpaint)")
     parser.add_argument(

@@ -6,12 +6,13 @@ Usage::
     python -m rebot_lerobot.background /data/my_lerobot_dataset --episode 3 --camera image_0 --out /tmp/bg
 
 ``SRC`` is a video file (any format FFmpeg reads) or a LeRobot dataset folder (``meta/info.json``).
-A video file is segmented from the video alone (moving foreground). A dataset episode is segmented the
-way the synthesis pipeline does it (``--guide twin``, the default there): the robot-only twin is
-replayed from the recorded states and rendered with the camera's calibration (the dataset's own, a
-preset, ``--calibration auto`` or a folder of ``camera.json`` files), and its masks, the object prompt
-at the grasp and the gripper track guide :class:`TwinGuidedSegmenter`; ``--guide video`` ignores the
-robot data. A camera without a calibration (a wrist camera) falls back to the video-only path.
+A video file is segmented from the video alone (moving foreground). A dataset episode is segmented as
+the synthesis pipeline does it (``--guide twin``, the default): the robot-only twin is replayed from the
+recorded states and rendered with the camera's calibration (the dataset's own; else a registration
+made now, ``--calibration auto``, the default; ``preset`` for the robot's preset camera; or a folder of
+``camera.json`` files), and its masks, the object prompt at the grasp and the gripper track guide
+:class:`TwinGuidedSegmenter`. ``--guide video`` ignores the robot data. A camera without a calibration
+(a wrist camera) falls back to the video-only path.
 Writes into ``--out``:
 
 * ``background.mp4``: the background video (libx264, yuv420p, crf 18; lossy, for viewing);
@@ -84,11 +85,13 @@ def load_frames(source: Path, episode: int, camera: str | None) -> tuple[np.ndar
     raise SourceError(f"source not found: {source} is neither a video file nor a LeRobot dataset folder")
 
 
-def twin_guidance(episode: Episode, camera: str, calibration: str | None) -> SegmentHints | None:
+def twin_guidance(
+    episode: Episode, camera: str, calibration: str | None, cache_dir: Path | None = None
+) -> SegmentHints | None:
     """Segmentation hints from the robot-only twin for one camera, or None when it has no calibration."""
     from rebot_lerobot.pipeline import background_hints, render_robot_twin, resolve_cameras
 
-    cameras = resolve_cameras(episode, calibration)
+    cameras = resolve_cameras(episode, calibration, cache_dir)
     if camera not in cameras:
         return None
     twin = render_robot_twin(episode, {camera: cameras[camera]}, "state")
@@ -158,9 +161,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="datasets: guide segmentation by the replayed twin (default) or use the video alone",
     )  # fmt: skip
     parser.add_argument(
-        "--calibration", default=None,
-        help="datasets, --guide twin: 'auto' (register now) or a folder of camera.json files; default: "
-        "the dataset's calibration, else the robot's preset camera",
+        "--calibration", default="auto",
+        help="datasets, --guide twin: 'auto' (default: register cameras the dataset does not calibrate), "
+        "'preset' (the robot's preset camera) or a folder of camera.json files",
     )  # fmt: skip
     return parser
 
@@ -173,7 +176,8 @@ def main(argv: list[str] | None = None) -> int:
         decoded = time.perf_counter() - start
         hints = None
         if episode is not None and args.guide == "twin":
-            hints = twin_guidance(episode, camera, args.calibration)
+            registrations = args.cache / "calibration" if args.cache else None
+            hints = twin_guidance(episode, camera, args.calibration, registrations)
             if hints is None:
                 print(f"note: camera {camera!r} has no calibration (a wrist camera?): video-only segmentation")
         cache = BackgroundCache(args.cache) if args.cache else None
