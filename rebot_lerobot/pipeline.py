@@ -74,6 +74,9 @@ class SynthConfig:
             with ``rebot_lerobot.calibrate``, cached; only confident fits are used), ``"preset"``
             (the episode's calibration, else the robot's preset camera, no registration) or a folder
             of ``camera.json`` files (see :func:`resolve_cameras`).
+        allow_guess_cameras: Composite with a camera that is only a generic guess (DROID's exterior
+            presets, when registration is not confident). Off by default: the sim robot would not sit
+            on the real one, so such episodes are rejected ("uncalibrated camera") and nothing is written.
         keep_uncomposited: Keep cameras that cannot be composited (no calibration, e.g. a wrist
             camera) with their real frames; by default they are left out, since their real frames
             would still show the original object.
@@ -101,6 +104,7 @@ class SynthConfig:
     background: str = "inpaint"
     background_cache: str | None = None
     calibration: str | None = "auto"
+    allow_guess_cameras: bool = False
     keep_uncomposited: bool = False
     shadow_strength: float = 0.25
     appearance_match: bool = False
@@ -144,7 +148,7 @@ class SynthConfig:
     def run_info(self) -> dict[str, object]:
         """What defines the run's output (resume refuses a staging folder made with other values)."""
         keys = ("source", "objects", "containers", "per_episode", "episodes", "seed", "tracking", "background",
-                "calibration")  # fmt: skip
+                "calibration", "allow_guess_cameras")  # fmt: skip
         return {k: getattr(self, k) for k in keys}
 
 
@@ -449,9 +453,16 @@ def process_episode(
         return outcome
     cache_root = Path(config.background_cache) if config.background_cache else Path(config.out + ".rebot-cache")
     cameras = resolve_cameras(episode, config.calibration, cache_root / "calibration")
-    plan = plan_replay(episode)
-    if plan.events.t_grasp is None:
-        reason = plan.events.reason or "no grasp"
+    guessed = [name for name, camera in cameras.items() if str(camera.extra.get("preset", "")) in GUESS_PRESETS]
+    plan = plan_replay(episode) if not guessed or config.allow_guess_cameras else None
+    if plan is None or plan.events.t_grasp is None:
+        if plan is None:
+            reason = (
+                f"uncalibrated camera: {', '.join(guessed)} only a generic guess "
+                "(register it: --calibration auto or DIR; or --allow-guess-cameras)"
+            )
+        else:
+            reason = plan.events.reason or "no grasp"
         outcome.rejected[_reason_class(reason)] += len(variants)
         for variant in variants:
             sink.mark_skipped(

@@ -53,6 +53,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="'auto' (default: register each camera the source does not calibrate, cached), 'preset' "
         "(the robot's preset camera, no registration) or a folder of camera.json from rebot_lerobot.calibrate",
     )
+    parser.add_argument(
+        "--allow-guess-cameras",
+        action="store_true",
+        default=None,
+        help="composite with cameras that are only generic guesses (DROID presets); default: reject those episodes",
+    )
     parser.add_argument("--background", choices=("inpaint", "none"), help="real background (default inpaint)")
     parser.add_argument(
         "--keep-uncomposited",
@@ -85,6 +91,7 @@ def config_from_args(args: argparse.Namespace) -> SynthConfig:
         "report": args.report,
         "tracking": args.tracking,
         "calibration": args.calibration,
+        "allow_guess_cameras": args.allow_guess_cameras,
         "background": args.background,
         "keep_uncomposited": args.keep_uncomposited,
         "vcodec": args.vcodec,

@@ -183,3 +183,17 @@ def test_generic_guess_cameras_are_warned_about(caplog: pytest.LogCaptureFixture
     with caplog.at_level(logging.WARNING, logger="rebot_lerobot.pipeline"):
         resolve_cameras(dataclasses.replace(episode, calibration={"exterior_1_left": calibrated}), None)
     assert "generic guess" not in caplog.text
+
+
+def test_episodes_with_guessed_cameras_are_rejected_unless_allowed(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    """DROID without a registration: nothing is composited on a guessed camera, and the reason says why."""
+    from tests.conftest import shared_path
+
+    droid = shared_path("data", "droid")
+    out = tmp_path / "droid_out"
+    code = push_main(
+        ["--source", str(droid), "--objects", "green_cube", "--per-episode", "1", "--episodes", "3",
+         "--calibration", "preset", "--out", str(out)]
+    )  # fmt: skip
+    assert code == 2 and not out.exists()
+    assert "uncalibrated camera: exterior_1_left, exterior_2_left only a generic guess" in capsys.readouterr().out
