@@ -199,6 +199,22 @@ def _fill_holes(mask: np.ndarray, max_area: int) -> np.ndarray:
     return mask | small[labels]
 
 
+def _disk(radius: int) -> np.ndarray:
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+
+
+def robot_coloured(frame: np.ndarray, robot_type: str) -> np.ndarray:
+    """``(H, W)`` bool: pixels of an RGB frame inside the robot's appearance prior (all True if it has none)."""
+    appearance = ROBOT_APPEARANCE.get(robot_type)
+    lightness, chroma = _lab(frame)
+    out = np.ones(frame.shape[:2], dtype=bool)
+    if appearance is not None and appearance.max_lightness is not None:
+        out &= lightness <= appearance.max_lightness
+    if appearance is not None and appearance.max_chroma is not None:
+        out &= chroma <= appearance.max_chroma
+    return out
+
+
 def remove_small_components(mask: np.ndarray, min_area: int) -> np.ndarray:
     """``mask`` without its 8-connected components smaller than ``min_area`` pixels."""
     count, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
@@ -232,42 +248,19 @@ def segment_robot_region(
     fg = moving_foreground(video, config, exclude) if foreground is None else np.asarray(foreground, dtype=bool)
     if not config.use_appearance or robot_type not in ROBOT_APPEARANCE:
         return fg
-    appearance = ROBOT_APPEARANCE[robot_type]
     T, H, W = fg.shape
     diagonal = float(np.hypot(H, W))
-    radius = max(1, round(config.close_fraction * diagonal))
-    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+    kernel = _disk(max(1, round(config.close_fraction * diagonal)))
     radius = round(config.open_fraction * diagonal)
-    opening = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1)) if radius else None
+    opening = _disk(radius) if radius else None
     min_area = max(1, int(config.min_area_fraction * H * W))
     out = np.empty_like(fg)
     for t in range(T):
-        lightness, chroma = _lab(video[t])
-        gate = fg[t].copy()
-        if appearance.max_lightness is not None:
-            gate &= lightness <= appearance.max_lightness
-        if appearance.max_chroma is not None:
-            gate &= chroma <= appearance.max_chroma
+        gate = fg[t] & robot_coloured(video[t], robot_type)
         closed = (cv2.morphologyEx(gate.astype(np.uint8), cv2.MORPH_CLOSE, kernel) > 0) & fg[t]
         if opening is not None:
             closed = cv2.morphologyEx(closed.astype(np.uint8), cv2.MORPH_OPEN, opening) > 0
         out[t] = remove_small_components(closed, min_area)
-    return out
-
-
-def _disk(radius: int) -> np.ndarray:
-    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
-
-
-def robot_coloured(frame: np.ndarray, robot_type: str) -> np.ndarray:
-    """``(H, W)`` bool: pixels of an RGB frame inside the robot's appearance prior (all True if it has none)."""
-    appearance = ROBOT_APPEARANCE.get(robot_type)
-    lightness, chroma = _lab(frame)
-    out = np.ones(frame.shape[:2], dtype=bool)
-    if appearance is not None and appearance.max_lightness is not None:
-        out &= lightness <= appearance.max_lightness
-    if appearance is not None and appearance.max_chroma is not None:
-        out &= chroma <= appearance.max_chroma
     return out
 
 
