@@ -708,10 +708,10 @@ class TwinGuidedSegmenter:
     The rendered masks are dilated by ``robot_margin_px`` (calibration error, motion blur) and excluded
     from the background model of the image-evidence segmenter; evidence components that touch the robot
     (cables, shadows, the robot where the twin misses it) or the prompted object are added, and by
-    default so is detached evidence: on the shared Bridge and DROID episodes it is the real robot's
-    reflection in shiny pots, its shadow cast away from it, objects it pushed, and the ghosts of objects
-    it moved; none of these would be caused by the composited sim robot, so they must not stay in the
-    background. A person walking by is removed too (filled from frames where the scene is visible).
+    default so is detached evidence: on the shared Bridge episodes it is a shiny pot that mirrors the
+    black robot, exposure and shadow changes, and things moving at the image border. None of it belongs
+    in the background the sim robot is composited on; it is filled from frames where the scene is
+    visible (a person walking by too).
 
     Attributes:
         robot_margin_px: Dilation of the rendered robot masks, pixels.
