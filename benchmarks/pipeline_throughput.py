@@ -24,6 +24,10 @@ def main() -> None:
     parser.add_argument("--per-episode", type=int, default=2)
     parser.add_argument("--episodes", default=None)
     parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument(
+        "--calibration", default="auto",
+        help="auto (default; registration counts in the first run, cached for the second), preset, or a folder",
+    )  # fmt: skip
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         source = args.source
@@ -37,7 +41,7 @@ def main() -> None:
             config = SynthConfig(
                 source=source, objects=args.objects, per_episode=args.per_episode, episodes=args.episodes,
                 out=str(Path(tmp) / f"out_{background}"), workers=args.workers, background=background,
-                background_cache=str(Path(tmp) / "cache"),
+                background_cache=str(Path(tmp) / "cache"), calibration=args.calibration,
             )  # fmt: skip
             summary = run(config, progress=False)
             print(f"background={background}: {summary.line()}")
