@@ -301,9 +301,9 @@ def shift_track(track: np.ndarray, time_offset_frames: float) -> np.ndarray:
     """A per-frame pixel track ``(T, 2)`` at state times, read at video times ``t + offset`` (interpolated)."""
     if time_offset_frames == 0:
         return track
-    grid = np.arange(len(track), dtype=np.float64)
-    times = np.clip(grid + time_offset_frames, 0, len(track) - 1)
-    return np.stack([np.interp(times, grid, track[:, d]) for d in range(track.shape[1])], axis=1)
+    from rebot_lerobot.calibrate.fit import interpolate_rows
+
+    return interpolate_rows(track, np.arange(len(track)) + time_offset_frames)
 
 
 def compute_backgrounds(

@@ -259,7 +259,7 @@ def _read_video(episode: Episode, camera: str, max_frames: int) -> tuple[np.ndar
     return index, np.stack(video)
 
 
-def _interpolate(values: np.ndarray, times: np.ndarray) -> np.ndarray:
+def interpolate_rows(values: np.ndarray, times: np.ndarray) -> np.ndarray:
     """Rows of ``values`` (N, D) at fractional ``times`` (clamped to the recording)."""
     grid = np.arange(len(values))
     times = np.clip(times, 0, len(values) - 1)
@@ -654,8 +654,8 @@ def _near_twin(
 def _posed_at(silhouette: RobotSilhouette, data: _EpisodeData, frames: np.ndarray, shift: float) -> PosedRobot:
     """The twin posed at video frames ``frames`` (indices into ``data.frames``) shifted by ``shift`` frames."""
     times = data.frames[frames].astype(np.float64) + shift
-    qpos = _interpolate(data.qpos, times)
-    gripper = _interpolate(data.gripper[:, None], times)[:, 0]
+    qpos = interpolate_rows(data.qpos, times)
+    gripper = interpolate_rows(data.gripper[:, None], times)[:, 0]
     return silhouette.pose(qpos, gripper)
 
 
@@ -913,8 +913,8 @@ def _quality(
         posed = _posed_at(twin.fine, d, frames, shift)
         posed_all.append(posed)
         posed_initial.append(_posed_at(twin.fine, d, frames, 0.0))
-        qpos = _interpolate(d.qpos, d.frames + shift)
-        gripper = _interpolate(d.gripper[:, None], d.frames + shift)[:, 0]
+        qpos = interpolate_rows(d.qpos, d.frames + shift)
+        gripper = interpolate_rows(d.gripper[:, None], d.frames + shift)[:, 0]
         masks = render_robot_masks(robot_type, calibration, qpos, gripper, twin.fine)
         twin_masks.append(masks)
         initial_masks.append(render_robot_masks(robot_type, initial, d.qpos[d.frames], d.gripper[d.frames], twin.fine))
@@ -1063,8 +1063,8 @@ def twin_masks_for(
     try:
         qpos = track_states(twin.scene, episode).qpos
         times = frames + shift
-        arm = _interpolate(qpos, times)
-        gripper = _interpolate(episode.gripper[:, None].astype(np.float64), times)[:, 0]
+        arm = interpolate_rows(qpos, times)
+        gripper = interpolate_rows(episode.gripper[:, None].astype(np.float64), times)[:, 0]
         masks = render_robot_masks(episode.robot_type, calibration, arm, gripper, twin.fine)
     finally:
         twin.close()
