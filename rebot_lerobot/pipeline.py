@@ -454,15 +454,17 @@ def process_episode(
     cache_root = Path(config.background_cache) if config.background_cache else Path(config.out + ".rebot-cache")
     cameras = resolve_cameras(episode, config.calibration, cache_root / "calibration")
     guessed = [name for name, camera in cameras.items() if str(camera.extra.get("preset", "")) in GUESS_PRESETS]
-    plan = plan_replay(episode) if not guessed or config.allow_guess_cameras else None
-    if plan is None or plan.events.t_grasp is None:
-        if plan is None:
-            reason = (
-                f"uncalibrated camera: {', '.join(guessed)} only a generic guess "
-                "(register it: --calibration auto or DIR; or --allow-guess-cameras)"
-            )
-        else:
+    plan, reason = None, None
+    if guessed and not config.allow_guess_cameras:
+        reason = (
+            f"uncalibrated camera: {', '.join(guessed)} only a generic guess "
+            "(register it: --calibration auto or DIR; or --allow-guess-cameras)"
+        )
+    else:
+        plan = plan_replay(episode)
+        if plan.events.t_grasp is None:
             reason = plan.events.reason or "no grasp"
+    if reason is not None:
         outcome.rejected[_reason_class(reason)] += len(variants)
         for variant in variants:
             sink.mark_skipped(

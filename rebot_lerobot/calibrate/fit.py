@@ -95,7 +95,7 @@ ROBOT_REGION_DESCRIPTION = (
 
 REFINE_ROBOTS = ("widowx_250s",)
 """Robots whose real region is refined by colour by default (see ``RegistrationConfig.refine_region``).
-On the shared DROID episodes GrabCut around a poorly fitted Panda made the region worse (IoU 0.39 -> 0.19)."""
+On the shared DROID episodes it made IoU worse: ep0 exterior_1 0.36 -> 0.19, ep5 exterior_2 0.70 -> 0.45."""
 
 CACHE_VERSION = 2
 """Bumped when results change in ways the parameters do not capture."""
@@ -945,29 +945,22 @@ def _quality(
     )
 
     per_episode, projected = [], []
-    inter = union = inter0 = union0 = 0
-    inter_seen = union_seen = inter0_seen = union0_seen = 0
+    totals, totals0 = np.zeros(4, dtype=np.int64), np.zeros(4, dtype=np.int64)
     start = 0
     for d, masks, masks0, track, posed, seen in zip(
         data, twin_masks, initial_masks, tracks, posed_all, observable, strict=True
     ):
-        both, either = masks & d.region, masks | d.region
-        both0, either0 = masks0 & d.region, masks0 | d.region
-        i, u, i0, u0 = int(both.sum()), int(either.sum()), int(both0.sum()), int(either0.sum())
-        si, su = int((both & seen).sum()), int((either & seen).sum())
-        si0, su0 = int((both0 & seen).sum()), int((either0 & seen).sum())
-        inter, union, inter0, union0 = inter + i, union + u, inter0 + i0, union0 + u0
-        inter_seen, union_seen = inter_seen + si, union_seen + su
-        inter0_seen, union0_seen = inter0_seen + si0, union0_seen + su0
+        counts, counts0 = _overlap_counts(masks, d.region, seen), _overlap_counts(masks0, d.region, seen)
+        totals, totals0 = totals + counts, totals0 + counts0
         r, r0 = residuals[start : start + len(d.frames)], residuals0[start : start + len(d.frames)]
         start += len(d.frames)
         per_episode.append(
             {
                 "episode": d.episode_id,
-                "silhouette_iou": i / max(u, 1),
-                "silhouette_iou_observable": si / max(su, 1),
-                "initial_iou": i0 / max(u0, 1),
-                "initial_iou_observable": si0 / max(su0, 1),
+                "silhouette_iou": _iou(counts),
+                "silhouette_iou_observable": _iou(counts[2:]),
+                "initial_iou": _iou(counts0),
+                "initial_iou_observable": _iou(counts0[2:]),
                 "reprojection_px_median": _nanmedian(r),
                 "initial_reprojection_px_median": _nanmedian(r0),
                 "tracked_frames": int(track.valid.sum()),
@@ -975,8 +968,8 @@ def _quality(
             }
         )
         projected.append(calibration.project(tip_points(posed.ee, posed.ee_rotation, twin.tip_m + offset)))
-    iou, iou0 = inter / max(union, 1), inter0 / max(union0, 1)
-    iou_seen, iou0_seen = inter_seen / max(union_seen, 1), inter0_seen / max(union0_seen, 1)
+    iou, iou0 = _iou(totals), _iou(totals0)
+    iou_seen, iou0_seen = _iou(totals[2:]), _iou(totals0[2:])
     reprojection, reprojection0 = _nanmedian(residuals), _nanmedian(residuals0)
     tracked = float(valid.mean()) if len(valid) else 0.0
     reasons = []
@@ -1032,6 +1025,17 @@ def _quality(
         tracks=tracks,
         projected_tip=projected,
     )
+
+
+def _overlap_counts(twin: np.ndarray, region: np.ndarray, observable: np.ndarray) -> np.ndarray:
+    """``[intersection, union, observable intersection, observable union]`` pixel counts of two mask stacks."""
+    both, either = twin & region, twin | region
+    return np.array([both.sum(), either.sum(), (both & observable).sum(), (either & observable).sum()])
+
+
+def _iou(counts: np.ndarray) -> float:
+    """IoU from ``[intersection, union, ...]`` counts (0 for an empty union)."""
+    return float(counts[0]) / max(int(counts[1]), 1)
 
 
 def _nanmedian(values: np.ndarray) -> float:
