@@ -38,6 +38,7 @@ from rebot_lerobot.twin.camera import CameraCalibration
 
 if TYPE_CHECKING:
     from rebot_lerobot.background.segment import SegmentHints
+    from rebot_lerobot.calibrate.fit import RegistrationConfig
 
 logger = logging.getLogger(__name__)
 
@@ -193,7 +194,10 @@ GUESS_PRESETS = ("droid_exterior", "droid_exterior_1", "droid_exterior_2")
 
 
 def resolve_cameras(
-    episode: Episode, calibration: str | None, cache_dir: Path | None = None
+    episode: Episode,
+    calibration: str | None,
+    cache_dir: Path | None = None,
+    registration: RegistrationConfig | None = None,
 ) -> dict[str, CameraCalibration]:
     """Calibrations per camera, scaled to the episode's frame size.
 
@@ -201,10 +205,12 @@ def resolve_cameras(
         episode: The source episode.
         calibration: ``None`` or ``"preset"`` (the episode's own calibration, else robot presets),
             ``"auto"`` (register every camera the episode does not calibrate itself, now, with
-            :mod:`rebot_lerobot.calibrate`, cached in ``cache_dir``), or a folder of ``camera.json``
+            :mod:`rebot_lerobot.calibrate`, cached in ``cache_dir``; a calibration the dataset marks
+            ``refine`` (DROID's extrinsics) is the fit's starting point), or a folder of ``camera.json``
             files from ``python -m rebot_lerobot.calibrate``, laid out as
             ``<dir>/<episode id with / as _>/<camera>/camera.json`` or ``<dir>/<camera>.json``.
         cache_dir: Registration cache for ``"auto"``.
+        registration: Registration parameters for ``"auto"`` (default: :class:`RegistrationConfig`'s).
 
     A registration that is not confident is never used: the preset stays, with a warning. Cameras
     without any calibration (a wrist camera) are left out.
@@ -215,14 +221,18 @@ def resolve_cameras(
         from rebot_lerobot.calibrate.fit import register
 
         for camera in list(cameras):
-            if camera in episode.calibration or camera not in episode.cameras:
+            given = episode.calibration.get(camera)
+            if camera not in episode.cameras or (given is not None and not given.extra.get("refine")):
                 continue  # the dataset's own calibration is trusted
-            result = register(episode, camera, "preset", cache_dir=cache_dir)
+            # Extrinsics the dataset marks as approximate (DROID's) start a local fit, no search.
+            init = given if given is not None else "preset"
+            result = register(episode, camera, init, config=registration, cache_dir=cache_dir)
             if result.confident:
                 found[camera] = result.calibration
             else:
-                logger.warning("%s/%s: registration not confident (%s); using the preset camera",
-                               episode.episode_id, camera, "; ".join(result.reasons))  # fmt: skip
+                logger.warning("%s/%s: registration not confident (%s); using the %s camera",
+                               episode.episode_id, camera, "; ".join(result.reasons),
+                               "dataset's" if given is not None else "preset")  # fmt: skip
     elif calibration not in (None, "preset"):
         root = Path(str(calibration))
         safe_id = episode.episode_id.replace("/", "_")

@@ -10,7 +10,9 @@ import pytest
 from rebot_lerobot.twin.camera import (
     CameraCalibration,
     CameraError,
+    camera_from_pose6,
     camera_preset,
+    droid_camera,
     look_at_camera,
     simplerenv_bridge_camera,
 )
@@ -55,3 +57,17 @@ def test_builtin_bridge_preset_equals_the_shared_simplerenv_file() -> None:
     np.testing.assert_allclose(shared.K, builtin.K)
     # the camera looks down at the workspace in front of the robot
     assert builtin.T_world_from_camera[2, 2] < -0.5 and builtin.project(np.array([[0.3, 0.0, 0.0]]))[0][1] > 0
+
+
+def test_droid_pose6_camera_and_its_refusals() -> None:
+    """DROID's [x, y, z, roll, pitch, yaw] camera pose: a camera at the pose, looking along its z."""
+    pose = np.array([0.2, 0.6, 0.5, -2.2, 0.0, -0.4])
+    camera = droid_camera(pose, 320, 180, origin="camera_extrinsics.exterior_1_left")
+    assert camera is not None and camera.extra["refine"] is True
+    assert camera.K[0, 0] == pytest.approx(523.0 / 4) and camera.K[1, 1] == pytest.approx(523.0 / 4)
+    ahead = camera.T_world_from_camera[:3, 3] + 0.5 * camera.T_world_from_camera[:3, 2]
+    np.testing.assert_allclose(camera.project(ahead[None])[0], [159.5, 89.5], atol=1e-9)
+    assert droid_camera(np.zeros(6), 320, 180, origin="x") is None  # the release's "unknown"
+    assert droid_camera(np.full(6, np.nan), 320, 180, origin="x") is None
+    with pytest.raises(CameraError, match="6 finite numbers"):
+        camera_from_pose6(np.ones(5), np.eye(3), 320, 180)

@@ -9,13 +9,12 @@ from rebot_lerobot.replay.controller import (
     ActionExecutor,
     ControllerError,
     PoseIK,
-    matrix_to_rpy,
     rotation_error_rad,
-    rpy_to_matrix,
     track_states,
 )
 from rebot_lerobot.replay.scripted import scripted_pick_place
 from rebot_lerobot.sources.samples import SamplesSource
+from rebot_lerobot.twin.camera import matrix_to_rpy, rpy_to_matrix
 from rebot_lerobot.twin.scene import Scene, SceneConfig
 from tests.conftest import shared_path
 

@@ -11,6 +11,7 @@ from rebot_lerobot.errors import SourceError
 from rebot_lerobot.sinks.lerobot import LeRobotSink, VideoSettings
 from rebot_lerobot.sources.lerobot import LeRobotKeyMap, LeRobotSource, normalise_robot_type
 from rebot_lerobot.sources.samples import SamplesSource
+from rebot_lerobot.twin.camera import rpy_to_matrix
 from tests.helpers import psnr
 
 
@@ -61,3 +62,70 @@ def test_robot_type_aliases() -> None:
     assert normalise_robot_type("WidowX") == "widowx_250s"
     assert normalise_robot_type("franka") == "franka_panda_robotiq_2f85"
     assert normalise_robot_type("so100") == "so100"
+
+
+def _droid_port(root: Path, poses: list[np.ndarray], steps: int = 5) -> Path:
+    """A small dataset laid out like LeRobot's port of DROID (``examples/port_datasets/port_droid.py``).
+
+    Nested ``{"axes": [...]}`` names, joints in ``observation.state.joint_position``, the camera's
+    extrinsics repeated on every frame as ``camera_extrinsics.exterior_1_left``.
+    """
+    from lerobot.datasets import LeRobotDataset
+
+    joints = [f"joint_{i}" for i in range(7)]
+    features = {
+        "observation.state": {"dtype": "float32", "shape": (8,), "names": {"axes": [*joints, "gripper"]}},
+        "observation.state.joint_position": {"dtype": "float32", "shape": (7,), "names": {"axes": joints}},
+        "observation.state.cartesian_position": {
+            "dtype": "float32", "shape": (6,), "names": {"axes": ["x", "y", "z", "roll", "pitch", "yaw"]},
+        },
+        "observation.images.exterior_1_left": {
+            "dtype": "video", "shape": (48, 64, 3), "names": ["height", "width", "channels"],
+        },
+        "camera_extrinsics.exterior_1_left": {
+            "dtype": "float32", "shape": (6,), "names": {"axes": ["x", "y", "z", "roll", "pitch", "yaw"]},
+        },
+        "action": {"dtype": "float32", "shape": (8,), "names": {"axes": [*joints, "gripper"]}},
+    }  # fmt: skip
+    dataset = LeRobotDataset.create(
+        repo_id="local/droid_port", fps=15, features=features, root=root, robot_type="Franka", use_videos=True
+    )
+    rng = np.random.default_rng(3)
+    for pose in poses:
+        for t in range(steps):
+            joint = rng.normal(size=7).astype(np.float32)
+            gripper = np.float32(t / (steps - 1))
+            dataset.add_frame(
+                {
+                    "observation.state": np.append(joint, gripper),
+                    "observation.state.joint_position": joint,
+                    "observation.state.cartesian_position": rng.normal(size=6).astype(np.float32),
+                    "observation.images.exterior_1_left": rng.integers(0, 255, (48, 64, 3), dtype=np.uint8),
+                    "camera_extrinsics.exterior_1_left": pose.astype(np.float32),
+                    "action": np.append(joint, gripper),
+                    "task": "put the marker in the cup",
+                }
+            )
+        dataset.save_episode()
+    dataset.finalize()
+    return root
+
+
+def test_lerobot_droid_port_loads_with_its_extrinsics(tmp_path: Path) -> None:
+    pose = np.array([0.15, 0.55, 0.42, -2.1, 0.05, -0.6])
+    root = _droid_port(tmp_path / "droid", [pose, np.zeros(6)])
+    source = LeRobotSource(root)
+    assert source.robot_type == "franka_panda_robotiq_2f85"
+    assert source.key_map.gripper == "observation.state[-1]"  # found through the nested names
+    assert source.key_map.joint_positions == "observation.state.joint_position"
+    assert source.key_map.ee_pose == "observation.state.cartesian_position"
+    episode = source.load(0)
+    np.testing.assert_allclose(episode.joint_positions, episode.state[:, :7])
+    np.testing.assert_allclose(episode.gripper, np.linspace(0, 1, 5), atol=1e-6)
+    camera = episode.calibration["exterior_1_left"]
+    np.testing.assert_allclose(camera.T_world_from_camera[:3, 3], pose[:3], atol=1e-6)
+    np.testing.assert_allclose(camera.T_world_from_camera[:3, :3], rpy_to_matrix(pose[3:]), atol=1e-6)
+    assert (camera.width, camera.height) == (64, 48) and camera.extra["refine"] is True
+    assert camera.extra["origin"] == "camera_extrinsics.exterior_1_left"
+    # The port fills unknown extrinsics with zeros: no calibration rather than a camera at the base.
+    assert source.load(1).calibration == {}

@@ -24,6 +24,7 @@ from rebot_lerobot.push import main as push_main
 from rebot_lerobot.sample import write_sample_dataset
 from rebot_lerobot.sinks.lerobot import is_lerobot_dataset, read_provenance, staging_dir_for
 from rebot_lerobot.sources.lerobot import LeRobotSource
+from rebot_lerobot.twin.camera import CameraCalibration
 
 pytestmark = [pytest.mark.robot_models, pytest.mark.slow]
 
@@ -197,3 +198,42 @@ def test_episodes_with_guessed_cameras_are_rejected_unless_allowed(tmp_path: Pat
     )  # fmt: skip
     assert code == 2 and not out.exists()
     assert "uncalibrated camera: exterior_1_left, exterior_2_left only a generic guess" in capsys.readouterr().out
+
+
+@pytest.mark.robot_models
+def test_dataset_extrinsics_marked_refine_start_a_local_registration(tmp_path: Path) -> None:
+    """A calibration the dataset marks approximate (DROID's) is refined from, and kept if the fit fails."""
+    from tests.test_calibrate import FAST, make_synthetic, replace_frames
+
+    synthetic = make_synthetic()
+    truth = synthetic["truth"]
+    approximate = _moved(truth, 0.02)  # the dataset's camera is 2 cm off
+    approximate.extra = {"origin": "camera_extrinsics.image_0", "refine": True}
+    episode = dataclasses.replace(synthetic["episode"], calibration={"image_0": approximate})
+    found = resolve_cameras(episode, "auto", tmp_path / "cache", registration=FAST)["image_0"]
+    assert found.extra["init"] == "given" and found.extra["confident"] is True
+    assert "global_search" not in str(found.extra["method"])
+    error = np.linalg.norm(found.T_world_from_camera[:3, 3] - truth.T_world_from_camera[:3, 3])
+    assert error < 0.01, error
+
+    # The video of one trajectory with the states of another: no camera explains it, the fit is not
+    # confident, and the dataset's own camera stays.
+    from rebot_lerobot.replay.scripted import scripted_pick_place
+
+    other = scripted_pick_place(pick_xy_m=(0.24, -0.14), place_xy_m=(0.36, 0.12))
+    video = np.asarray(synthetic["video"])[: other.length]
+    mismatched = dataclasses.replace(replace_frames(other, video), calibration={"image_0": approximate})
+    quick = dataclasses.replace(FAST, levels=(80,), evals=(60,), time_offsets=(), loss_frames=6, max_frames=12)
+    kept = resolve_cameras(mismatched, "auto", tmp_path / "cache", registration=quick)["image_0"]
+    np.testing.assert_allclose(kept.T_world_from_camera, approximate.T_world_from_camera)
+    # Without "refine", the dataset's calibration is trusted as it is: no registration at all.
+    trusted = dataclasses.replace(approximate, extra={})
+    plain = dataclasses.replace(episode, calibration={"image_0": trusted})
+    assert resolve_cameras(plain, "auto", tmp_path / "none", registration=FAST)["image_0"].extra == {}
+    assert not (tmp_path / "none").exists()
+
+
+def _moved(camera: CameraCalibration, metres: float) -> CameraCalibration:
+    T = camera.T_world_from_camera.copy()
+    T[:3, 3] += metres * np.array([0.6, -0.64, 0.48])
+    return CameraCalibration(camera.width, camera.height, camera.K.copy(), T)

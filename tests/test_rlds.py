@@ -13,6 +13,7 @@ import pytest
 from rebot_lerobot.errors import EpisodeError, SourceError
 from rebot_lerobot.sources.rlds import RLDS_PRESETS, RLDSPreset, RLDSSource, get_preset, load_feature_specs
 from rebot_lerobot.sources.tfrecord import TFRecordReader, encode_example, parse_example, write_tfrecord
+from rebot_lerobot.twin.camera import rpy_to_matrix
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 BRIDGE_DIR = SHARED / "data" / "bridge_rlds_debug" / "bridge_dataset" / "1.0.0"
@@ -231,7 +232,14 @@ def _droid_features(with_action_dict: bool) -> dict:
                 "pythonClassName": _TFDS + "dataset_feature.Dataset",
                 "sequence": {"feature": _dict(steps), "length": "-1"},
             },
-            "episode_metadata": _dict({"file_path": _text(), "recording_folderpath": _text()}),
+            "episode_metadata": _dict(
+                {
+                    "file_path": _text(),
+                    "recording_folderpath": _text(),
+                    "extrinsics_exterior_cam_1": _tensor(6),
+                    "extrinsics_exterior_cam_2": _tensor(6),
+                }
+            ),
         }
     )
 
@@ -257,6 +265,8 @@ def _droid_episode(rng: np.random.Generator, steps: int, index: int) -> dict:
         "action": rng.normal(size=(steps, 7)),
         # Episode 1 has its instruction only in the second annotation, as some DROID episodes do.
         "instructions": ["", f"task {index}", ""] if index == 1 else [f"task {index}", "other", ""],
+        # Camera pose in the base frame, [x, y, z, roll, pitch, yaw]; episode 2's is unknown (zeros).
+        "extrinsics": np.zeros(6) if index == 2 else np.array([0.1 * index, 0.5, 0.4, -2.0, 0.1, -0.5]),
     }
 
 
@@ -280,6 +290,8 @@ def _droid_record(episode: dict, with_action_dict: bool) -> dict:
         "steps/language_instruction_3": [third] * steps,
         "episode_metadata/file_path": f"/droid/success/episode_{len(images)}/trajectory.h5",
         "episode_metadata/recording_folderpath": "/droid/recordings",
+        "episode_metadata/extrinsics_exterior_cam_1": episode["extrinsics"],
+        "episode_metadata/extrinsics_exterior_cam_2": episode["extrinsics"] + 1.0,
     }
     if with_action_dict:
         record["steps/action_dict/joint_position"] = episode["action_joint"]
@@ -354,6 +366,21 @@ def test_droid_roundtrip(tmp_path: Path, packed: bool) -> None:
         assert episode.action_names == episode.state_names
         assert episode.instruction == f"task {index}"
         assert episode.provenance.extra["file_path"] == f"/droid/success/episode_{steps}/trajectory.h5"
+        # The dataset's extrinsics become the exterior camera's calibration (none for the dropped
+        # camera, none where the release has zeros), with ZED 2 intrinsics, marked for refinement.
+        if index == 2:
+            assert episode.calibration == {}
+        else:
+            assert sorted(episode.calibration) == ["exterior_1_left"]
+            camera = episode.calibration["exterior_1_left"]
+            np.testing.assert_allclose(camera.T_world_from_camera[:3, 3], expected["extrinsics"][:3], atol=1e-6)
+            np.testing.assert_allclose(
+                camera.T_world_from_camera[:3, :3], rpy_to_matrix(expected["extrinsics"][3:]), atol=1e-6
+            )
+            assert (camera.width, camera.height) == (DROID_SIZE[1], DROID_SIZE[0])
+            assert camera.K[0, 0] == pytest.approx(523.0 * DROID_SIZE[1] / 1280)
+            assert camera.extra["refine"] is True
+            assert camera.extra["origin"] == "episode_metadata/extrinsics_exterior_cam_1"
     # Episode 3 is the first record of the second shard.
     assert episodes[3].provenance.extra["shard"] == "droid-train.tfrecord-00001-of-00002"
     assert episodes[3].provenance.extra["record"] == 0

@@ -80,7 +80,13 @@ from rebot_lerobot.calibrate.track import (
 )
 from rebot_lerobot.episode import Episode
 from rebot_lerobot.replay.controller import track_states
-from rebot_lerobot.twin.camera import CameraCalibration, CameraError, camera_preset, look_at_camera
+from rebot_lerobot.twin.camera import (
+    CameraCalibration,
+    CameraError,
+    camera_preset,
+    look_at_camera,
+    zed2_intrinsics,
+)
 from rebot_lerobot.twin.scene import Scene, SceneConfig
 
 ROBOT_REGION_DESCRIPTION = (
@@ -102,10 +108,6 @@ CACHE_VERSION = 2
 
 DEFAULT_PRESETS: dict[str, str | None] = {"widowx_250s": "simplerenv_bridge", "franka_panda_robotiq_2f85": None}
 """Initial camera per robot type; None = global search (DROID's exterior cameras move between scenes)."""
-
-ZED2_FOCAL_PX_AT_1280 = 523.0
-"""DROID's exterior cameras are ZED 2s recorded at 1280x720 (fx ≈ fy ≈ 523 px there); the shared frames
-are resized to 320x192 without cropping, so the search starts from fx = 523 W/1280, fy = 523 H/720."""
 
 
 @dataclass(frozen=True)
@@ -423,9 +425,8 @@ def _refine(
 
 def _initial_intrinsics(robot_type: str, width: int, height: int) -> np.ndarray:
     if robot_type == "franka_panda_robotiq_2f85":
-        fx, fy = ZED2_FOCAL_PX_AT_1280 * width / 1280.0, ZED2_FOCAL_PX_AT_1280 * height / 720.0
-    else:
-        fx = fy = 0.5 * height / np.tan(np.radians(45.0) / 2)
+        return zed2_intrinsics(width, height)
+    fx = fy = 0.5 * height / np.tan(np.radians(45.0) / 2)
     return np.array([[fx, 0, (width - 1) / 2], [0, fy, (height - 1) / 2], [0, 0, 1.0]])
 
 

@@ -21,6 +21,7 @@ import numpy as np
 
 from rebot_lerobot.episode import Episode
 from rebot_lerobot.errors import RebotError
+from rebot_lerobot.twin.camera import rpy_to_matrix
 from rebot_lerobot.twin.scene import Scene
 
 
@@ -33,25 +34,6 @@ ACTION_SPACES: dict[str, str] = {
     "franka_panda_robotiq_2f85": "joint_position",
 }
 """Action space of each robot type's dataset: ``ee_delta`` (Bridge) or ``joint_position`` (DROID)."""
-
-
-def rpy_to_matrix(rpy: np.ndarray) -> np.ndarray:
-    """Rotation matrix of roll, pitch, yaw (rad), static x-y-z: ``R = Rz(yaw) Ry(pitch) Rx(roll)``."""
-    roll, pitch, yaw = np.asarray(rpy, dtype=np.float64)
-    cr, sr, cp, sp, cy, sy = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch), np.cos(yaw), np.sin(yaw)
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
-    )
-
-
-def matrix_to_rpy(rotation: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`rpy_to_matrix` (pitch in [-pi/2, pi/2])."""
-    pitch = np.arcsin(np.clip(-rotation[2, 0], -1.0, 1.0))
-    return np.array([np.arctan2(rotation[2, 1], rotation[2, 2]), pitch, np.arctan2(rotation[1, 0], rotation[0, 0])])
 
 
 def rotation_error_rad(a: np.ndarray, b: np.ndarray) -> float:

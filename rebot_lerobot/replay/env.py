@@ -31,15 +31,13 @@ from rebot_lerobot.errors import RebotError
 from rebot_lerobot.replay.controller import (
     ActionExecutor,
     TrackedTrajectory,
-    matrix_to_rpy,
     rotation_error_rad,
-    rpy_to_matrix,
     track_states,
 )
 from rebot_lerobot.replay.events import GraspEvents, detect_grasp_events
 from rebot_lerobot.replay.table import table_height_from_gripper
 from rebot_lerobot.replay.validate import ReplayValidation, ValidationConfig, validate_replay
-from rebot_lerobot.twin.camera import CameraCalibration, camera_preset
+from rebot_lerobot.twin.camera import CameraCalibration, camera_preset, matrix_to_rpy, rpy_to_matrix
 from rebot_lerobot.twin.scene import CONTAINER_BODY, OBJECT_BODY, PlacedObject, Scene, SceneConfig
 
 LIFT_SUCCESS_M = 0.01
@@ -52,16 +50,16 @@ class ReplayError(RebotError, ValueError):
 
 
 def default_cameras(episode: Episode) -> dict[str, CameraCalibration]:
-    """Calibrations of the episode's cameras: its own when known, else a preset per robot type."""
-    if episode.calibration:
-        return dict(episode.calibration)
+    """Calibrations of the episode's cameras: its own where known, else a preset per robot type."""
     if episode.robot_type == "widowx_250s":
         name = next(iter(episode.cameras), "image_0")
-        return {name: camera_preset("simplerenv_bridge")}
-    # DROID: the two exterior cameras get generic guesses until registered; the wrist camera moves
-    # with the gripper and has no preset.
-    exterior = [n for n in episode.cameras if not n.startswith("wrist")] or ["exterior_1_left"]
-    return {name: camera_preset(f"droid_exterior_{1 + i % 2}") for i, name in enumerate(exterior)}
+        presets = {name: camera_preset("simplerenv_bridge")}
+    else:
+        # DROID: the two exterior cameras get generic guesses until registered; the wrist camera
+        # moves with the gripper and has no preset.
+        exterior = [n for n in episode.cameras if not n.startswith("wrist")] or ["exterior_1_left"]
+        presets = {name: camera_preset(f"droid_exterior_{1 + i % 2}") for i, name in enumerate(exterior)}
+    return {**presets, **episode.calibration}
 
 
 @dataclass

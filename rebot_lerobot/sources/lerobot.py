@@ -19,7 +19,7 @@ from rebot_lerobot.episode import ROBOT_TYPES, Episode, Provenance
 from rebot_lerobot.errors import EpisodeError, SourceError
 from rebot_lerobot.frames import CallableFrames, Frames
 from rebot_lerobot.sources.base import EpisodeSource
-from rebot_lerobot.twin.camera import CameraCalibration
+from rebot_lerobot.twin.camera import CameraCalibration, droid_camera
 
 ROBOT_TYPE_ALIASES: dict[str, str] = {
     "widowx": "widowx_250s",
@@ -50,8 +50,14 @@ class LeRobotKeyMap:
             last column of the state when its name mentions "gripper".
         gripper_open: Raw value meaning fully open (normalised to 0).
         gripper_closed: Raw value meaning fully closed (normalised to 1).
-        ee_pose: End-effector pose feature ``[6]`` (xyz + rpy); default ``observation.ee_pose``.
-        joint_positions: Arm joint positions feature; default ``observation.joint_positions``.
+        ee_pose: End-effector pose feature ``[6]`` (xyz + rpy); default ``observation.ee_pose``, else
+            ``observation.state.cartesian_position`` (LeRobot's DROID port).
+        joint_positions: Arm joint positions feature; default ``observation.joint_positions``, else
+            ``observation.state.joint_position`` (LeRobot's DROID port).
+        camera_extrinsics: Per-camera pose feature, ``{camera}`` standing for the camera name: the
+            camera's pose in the robot base frame as ``[x, y, z, roll, pitch, yaw]`` (DROID's
+            convention, :func:`~rebot_lerobot.twin.camera.camera_from_pose6`); used for Franka
+            datasets (ZED 2 intrinsics) when present and not all zeros.
         robot_type: Overrides the dataset's ``robot_type``.
     """
 
@@ -63,6 +69,7 @@ class LeRobotKeyMap:
     gripper_closed: float = 1.0
     ee_pose: str | None = None
     joint_positions: str | None = None
+    camera_extrinsics: str = "camera_extrinsics.{camera}"
     robot_type: str | None = None
 
     def resolve(self, features: dict[str, dict], dataset: str) -> LeRobotKeyMap:
@@ -75,14 +82,15 @@ class LeRobotKeyMap:
             if "observation.gripper" in features:
                 resolved.gripper = "observation.gripper[0]"
             else:
-                names = features.get(resolved.state, {}).get("names") or []
-                names = names if isinstance(names, list) else []
+                names = _flat_names(features.get(resolved.state, {}))
                 if names and "gripper" in str(names[-1]).lower():
                     resolved.gripper = f"{resolved.state}[-1]"
-        if resolved.ee_pose is None and "observation.ee_pose" in features:
-            resolved.ee_pose = "observation.ee_pose"
-        if resolved.joint_positions is None and "observation.joint_positions" in features:
-            resolved.joint_positions = "observation.joint_positions"
+        if resolved.ee_pose is None:
+            resolved.ee_pose = _first_present(features, "observation.ee_pose", "observation.state.cartesian_position")
+        if resolved.joint_positions is None:
+            resolved.joint_positions = _first_present(
+                features, "observation.joint_positions", "observation.state.joint_position"
+            )
         if not resolved.cameras:
             raise SourceError(f"{dataset}: no camera features (observation.images.*); set the key map's cameras")
         if resolved.gripper is None:
@@ -103,6 +111,10 @@ class LeRobotKeyMap:
         if resolved.gripper_open == resolved.gripper_closed:
             raise SourceError("gripper_open and gripper_closed must differ")
         return resolved
+
+
+def _first_present(features: dict[str, dict], *keys: str) -> str | None:
+    return next((key for key in keys if key in features), None)
 
 
 def _split_key(key: str) -> tuple[str, int | None]:
@@ -222,11 +234,14 @@ class LeRobotSource(EpisodeSource):
         }
         names = self.meta.features
         record_extra = self._records.get(index, {})
-        calibration = {
-            name: CameraCalibration.from_json(data)
-            for name, data in (record_extra.get("calibration") or {}).items()
-            if name in cameras
-        }
+        calibration = self._dataset_extrinsics(cameras, start, episode_id)
+        calibration.update(  # what this project wrote beats the dataset's raw extrinsics
+            {
+                name: CameraCalibration.from_json(data)
+                for name, data in (record_extra.get("calibration") or {}).items()
+                if name in cameras
+            }
+        )
         return Episode(
             episode_id=episode_id,
             cameras=cameras,
@@ -246,6 +261,21 @@ class LeRobotSource(EpisodeSource):
             calibration=calibration,
         )
 
+    def _dataset_extrinsics(self, cameras: dict[str, Frames], start: int, episode_id: str) -> dict:
+        """Cameras the dataset calibrates itself (DROID's ``camera_extrinsics.<camera>``), Franka only."""
+        if self.robot_type != "franka_panda_robotiq_2f85":
+            return {}
+        out = {}
+        for name, frames in cameras.items():
+            key = self.key_map.camera_extrinsics.format(camera=name)
+            if key not in self.meta.features:
+                continue
+            pose = self._column(key, start, start + 1, episode_id)[0]
+            camera = droid_camera(pose, frames.width, frames.height, origin=key)
+            if camera is not None:
+                out[name] = camera
+        return out
+
 
 def _read_records(root: Path) -> dict[int, dict]:
     """Per-episode records this project writes next to a dataset (``meta/rebot_episodes.jsonl``)."""
@@ -256,10 +286,14 @@ def _read_records(root: Path) -> dict[int, dict]:
     return {int(r["episode_index"]): r for r in records if "episode_index" in r}
 
 
-def _names(feature: dict, width: int) -> list[str]:
+def _flat_names(feature: dict) -> list[str]:
+    """A feature's column names; datasets converted from Open X nest them, e.g. ``{"axes": [...]}``."""
     names = feature.get("names")
-    if isinstance(names, dict):  # older datasets nest names, e.g. {"motors": [...]}
+    if isinstance(names, dict):
         names = next(iter(names.values()), None)
-    if isinstance(names, list) and len(names) == width:
-        return [str(n) for n in names]
-    return []
+    return [str(n) for n in names] if isinstance(names, list) else []
+
+
+def _names(feature: dict, width: int) -> list[str]:
+    names = _flat_names(feature)
+    return names if len(names) == width else []

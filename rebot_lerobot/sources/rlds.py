@@ -29,6 +29,7 @@ from rebot_lerobot.errors import EpisodeError, SourceError
 from rebot_lerobot.frames import EncodedImageFrames
 from rebot_lerobot.sources.base import EpisodeSource
 from rebot_lerobot.sources.tfrecord import FeatureValue, TFRecordReader, parse_example
+from rebot_lerobot.twin.camera import CameraCalibration, droid_camera
 
 __all__ = [
     "RLDS_PRESETS",
@@ -112,6 +113,10 @@ class RLDSPreset:
         drop_blank_cameras: Drop cameras whose frames are all black (padding) when no flag says
             they are real.
         file_path_key: Episode-level text with the original data file, stored in provenance.
+        camera_extrinsics: RLDS image key to an episode-level ``[x, y, z, roll, pitch, yaw]`` camera pose
+            in the robot base frame (DROID's ``episode_metadata/extrinsics_exterior_cam_<n>``); keys
+            absent from a record, or all zeros, are skipped. Read for Franka datasets (ZED 2
+            intrinsics, :func:`~rebot_lerobot.twin.camera.droid_camera`).
     """
 
     name: str
@@ -131,6 +136,7 @@ class RLDSPreset:
     camera_flags: Mapping[str, str] = field(default_factory=dict, hash=False)
     drop_blank_cameras: bool = True
     file_path_key: str | None = "episode_metadata/file_path"
+    camera_extrinsics: Mapping[str, str] = field(default_factory=dict, hash=False)
 
 
 BRIDGE_PRESET = RLDSPreset(
@@ -181,6 +187,10 @@ DROID_PRESET = RLDSPreset(
         "steps/language_instruction_2",
         "steps/language_instruction_3",
     ),
+    camera_extrinsics={
+        "steps/observation/exterior_image_1_left": "episode_metadata/extrinsics_exterior_cam_1",
+        "steps/observation/exterior_image_2_left": "episode_metadata/extrinsics_exterior_cam_2",
+    },
 )
 """DROID in its RLDS release layout (Franka Panda + Robotiq 2F-85, 15 Hz)."""
 
@@ -510,6 +520,7 @@ class RLDSSource(EpisodeSource):
         keys = {part.key for part in (*preset.state, *self._action)} | {preset.gripper.key} | set(self._cameras)
         keys |= set(self._instruction_keys)
         keys |= {preset.camera_flags[k] for k in self._cameras if k in preset.camera_flags}
+        keys |= {preset.camera_extrinsics[k] for k in self._cameras if k in preset.camera_extrinsics}
         for optional in (preset.ee_pose, preset.joint_positions):
             if optional is not None:
                 keys.add(optional.key)
@@ -694,6 +705,21 @@ class _EpisodeBuilder:
                     return text
         return ""
 
+    def _calibration(self, cameras: dict[str, EncodedImageFrames]) -> dict[str, CameraCalibration]:
+        preset = self.source.preset
+        if preset.robot_type != "franka_panda_robotiq_2f85":
+            return {}
+        out = {}
+        for image_key, pose_key in preset.camera_extrinsics.items():
+            name = self.source._cameras.get(image_key)
+            pose = self.example.get(pose_key)
+            if name not in cameras or not isinstance(pose, np.ndarray):
+                continue
+            camera = droid_camera(pose, cameras[name].width, cameras[name].height, origin=pose_key)
+            if camera is not None:
+                out[name] = camera
+        return out
+
     def build(self, shard: _Shard, record: int, index: int) -> Episode:
         source, preset = self.source, self.source.preset
         steps = self._num_steps()
@@ -723,6 +749,7 @@ class _EpisodeBuilder:
             state_names=preset.state_names,
             ee_pose=None if preset.ee_pose is None else self._concat([preset.ee_pose], steps),
             joint_positions=None if preset.joint_positions is None else self._concat([preset.joint_positions], steps),
+            calibration=self._calibration(cameras),
         )
         episode.warnings.extend(f"episode {self.episode_id!r}: {note}" for note in notes)
         return episode

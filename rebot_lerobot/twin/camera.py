@@ -33,6 +33,25 @@ def quat_wxyz_to_matrix(q_wxyz: np.ndarray) -> np.ndarray:
     )
 
 
+def rpy_to_matrix(rpy: np.ndarray) -> np.ndarray:
+    """Rotation matrix of roll, pitch, yaw (rad), static x-y-z: ``R = Rz(yaw) Ry(pitch) Rx(roll)``."""
+    roll, pitch, yaw = np.asarray(rpy, dtype=np.float64)
+    cr, sr, cp, sp, cy, sy = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch), np.cos(yaw), np.sin(yaw)
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+def matrix_to_rpy(rotation: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`rpy_to_matrix` (pitch in [-pi/2, pi/2])."""
+    pitch = np.arcsin(np.clip(-rotation[2, 0], -1.0, 1.0))
+    return np.array([np.arctan2(rotation[2, 1], rotation[2, 2]), pitch, np.arctan2(rotation[1, 0], rotation[0, 0])])
+
+
 # Columns are the OpenCV camera axes (x right, y down, z forward) written in SAPIEN's camera axes
 # (x forward, y left, z up): x_cv = -y_sapien, y_cv = -z_sapien, z_cv = x_sapien.
 _SAPIEN_FROM_OPENCV = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
@@ -129,6 +148,76 @@ class CameraCalibration:
         T[:3, :3] = quat_wxyz_to_matrix(q_wxyz) @ _SAPIEN_FROM_OPENCV
         T[:3, 3] = position
         return cls(width, height, K, T)
+
+
+ZED2_FOCAL_PX_AT_1280 = 523.0
+"""Focal length (pixels) of a ZED 2 recording at 1280x720, DROID's exterior cameras (fx ≈ fy)."""
+
+
+def zed2_intrinsics(width: int, height: int) -> np.ndarray:
+    """``K`` (3x3) of a ZED 2 frame recorded at 1280x720 and resized, without cropping, to ``width`` x ``height``.
+
+    DROID's exterior cameras. The shared 320x192 frames and the LeRobot port's 320x180 frames are both
+    such resizes, so ``fx = 523 W / 1280`` and ``fy = 523 H / 720``; the principal point is the centre.
+    A starting point: registration refines the focal length.
+    """
+    fx, fy = ZED2_FOCAL_PX_AT_1280 * width / 1280.0, ZED2_FOCAL_PX_AT_1280 * height / 720.0
+    return np.array([[fx, 0.0, (width - 1) / 2.0], [0.0, fy, (height - 1) / 2.0], [0.0, 0.0, 1.0]])
+
+
+def camera_from_pose6(
+    pose6: np.ndarray, K: np.ndarray, width: int, height: int, extra: dict[str, object] | None = None
+) -> CameraCalibration:
+    """A camera from DROID's extrinsics: the camera's pose in the robot base frame as a 6-vector.
+
+    Args:
+        pose6: ``[x, y, z, roll, pitch, yaw]``: position in metres and static x-y-z Euler angles in
+            radians (:func:`rpy_to_matrix`, scipy's ``from_euler("xyz")``) of the camera in the
+            robot base frame, OpenCV camera axes (x right, y down, z forward). This is DROID's
+            ``camera_extrinsics.<camera>`` / ``extrinsics_exterior_cam_<n>``.
+        K: ``(3, 3)`` intrinsics for ``width`` x ``height``.
+        width: Image width, pixels.
+        height: Image height, pixels.
+        extra: Stored in the calibration's ``extra``.
+
+    Raises:
+        CameraError: ``pose6`` is not six finite numbers, or is all zeros (a release's "unknown").
+    """
+    pose = np.asarray(pose6, dtype=np.float64).reshape(-1)
+    if pose.shape != (6,) or not np.isfinite(pose).all():
+        raise CameraError(f"camera pose must be 6 finite numbers [x, y, z, roll, pitch, yaw], got {pose.tolist()}")
+    if not np.any(pose):
+        raise CameraError("camera pose is all zeros: the dataset does not know this camera's extrinsics")
+    T = np.eye(4)
+    T[:3, :3] = rpy_to_matrix(pose[3:6])
+    T[:3, 3] = pose[:3]
+    return CameraCalibration(width, height, K, T, dict(extra or {}))
+
+
+def droid_camera(pose6: np.ndarray, width: int, height: int, origin: str) -> CameraCalibration | None:
+    """A DROID exterior camera from the dataset's own extrinsics and ZED 2 intrinsics, or None if unknown.
+
+    DROID's released extrinsics are known to be noisy, and its releases carry no intrinsics, so the
+    calibration is marked ``refine: true``: ``--calibration auto`` registers from it (a local fit,
+    not a global search) and keeps the dataset's camera when that fit is not confident.
+
+    Args:
+        pose6: The dataset's ``[x, y, z, roll, pitch, yaw]`` (see :func:`camera_from_pose6`).
+        width: Frame width, pixels.
+        height: Frame height, pixels.
+        origin: Where the pose came from (stored as ``extra["origin"]``), e.g. the feature key.
+
+    Returns:
+        The calibration, or None where the pose is missing, zero or not finite (DROID fills unknown
+        extrinsics with zeros).
+    """
+    try:
+        return camera_from_pose6(
+            pose6, zed2_intrinsics(width, height), width, height,
+            {"origin": origin, "intrinsics": "zed2_nominal", "refine": True},
+        )  # fmt: skip
+    except CameraError:
+        return None
 
 
 def simplerenv_bridge_camera(params_path: str | Path) -> CameraCalibration:
