@@ -119,6 +119,25 @@ def test_robot_parked_most_of_the_video_is_still_removed() -> None:
     assert masked_psnr(result.background, expected, truth) > 35.0
 
 
+def test_one_blurred_frame_does_not_turn_static_scenery_into_foreground() -> None:
+    """A shaken, blurred frame has weaker edges than the model everywhere: that is no ghost.
+
+    Seen on Bridge episode 3 (frame 6): the model patched from that one frame flagged an object resting
+    at the image corner in every other frame.
+    """
+    frames, robot, _ = square_video(num_frames=20)
+    frames = frames.copy()
+    frames[:, 34:48, 0:14] = (230, 200, 40)  # a static object with sharp edges at the corner
+    frames[:, 36:48, 2:12] = (30, 30, 30)
+    frames[7] = np.roll(cv2.GaussianBlur(frames[7], (0, 0), 2.0), (1, 1), axis=(0, 1))
+    static = np.zeros(frames.shape[:3], dtype=bool)
+    static[:, 34:48, 0:14] = True
+    static[7] = False
+    masks = MovingForegroundSegmenter().segment(frames)
+    assert masks[static].mean() < 0.05
+    assert masks[robot].mean() > 0.95
+
+
 def test_moved_object_is_segmented_where_it_rested() -> None:
     """An object at rest, carried away by the robot: its rest place is masked while it is there."""
     background = textured_background(seed=5)

@@ -459,7 +459,9 @@ class MovingForegroundSegmenter:
         A real foreground object has its silhouette in the frame; a ghost (the frame shows the scene where
         the model wrongly holds the robot) has its outline in the model and not in the frame. A component
         is a ghost when, along a ring of ±2 px around its outline, the model's lightness gradient beats
-        the frame's at most ring pixels and is strong on average.
+        the frame's at most ring pixels and is strong on average. The model's edges are first scaled by
+        the frame's sharpness (its mean gradient over unmasked pixels against the model's, at most 1):
+        a motion-blurred frame has weaker edges than the model everywhere and is no ghost.
         """
         T, h, w = masks.shape
         model_edges = _gradient(background_lab[..., 0])
@@ -472,7 +474,11 @@ class MovingForegroundSegmenter:
             if count <= 1:
                 continue
             frame_edges = _gradient(lab[t, ..., 0])
-            model_wins = model_edges > frame_edges
+            static = ~masks[t] & inner
+            sharpness = 1.0
+            if static.any():
+                sharpness = float(frame_edges[static].mean()) / max(float(model_edges[static].mean()), 1e-6)
+            model_wins = model_edges * min(1.0, sharpness) > frame_edges
             for label in range(1, count):
                 component = (labels == label).astype(np.uint8)
                 ring = (cv2.dilate(component, kernel) > 0) & ~(cv2.erode(component, kernel) > 0) & inner
