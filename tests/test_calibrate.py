@@ -298,3 +298,16 @@ def test_unobservable_mask_is_where_the_background_has_the_robots_colour() -> No
     void = unobservable_mask(video, twin, "widowx_250s")
     assert void[5:35, 5:75].all()
     assert not void[60:, :].any() and not void[:, 120:].any()
+
+
+def test_cli_init_auto_starts_from_the_datasets_own_calibration(synthetic: dict[str, object]) -> None:
+    """``--init auto`` (the default) takes the episode's own camera (DROID's extrinsics) when it has one."""
+    from rebot_lerobot.calibrate.__main__ import initial_camera
+
+    episode: Episode = synthetic["episode"]
+    assert initial_camera(episode, None, "auto") == "preset"  # no calibration of its own
+    own = _perturbed(synthetic["truth"])
+    calibrated = dataclasses.replace(episode, calibration={"image_0": own})
+    assert initial_camera(calibrated, None, "auto") is own
+    assert initial_camera(calibrated, "image_0", "auto") is own
+    assert initial_camera(calibrated, None, "search") == "search"

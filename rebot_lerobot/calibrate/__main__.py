@@ -1,4 +1,4 @@
-"""``python -m rebot_lerobot.calibrate DATASET --episode N [--camera KEY] [--init preset|NAME] --out DIR``.
+"""``python -m rebot_lerobot.calibrate DATASET --episode N [--camera KEY] [--init auto|preset|search|NAME] --out DIR``.
 
 Registers the twin to one camera of one episode (or, with several ``--episode`` values and
 ``--shared-scene``, of episodes that share a scene), writes ``camera.json`` and ``overlay.png`` (the
@@ -19,7 +19,9 @@ import cv2
 import numpy as np
 
 from rebot_lerobot.calibrate.fit import Registration, RegistrationConfig, register, twin_masks_for
+from rebot_lerobot.episode import Episode
 from rebot_lerobot.errors import RebotError
+from rebot_lerobot.twin.camera import CameraCalibration
 from rebot_lerobot.video import write_mp4
 
 OVERLAY_TILES = 6
@@ -85,12 +87,28 @@ def tile(frames: np.ndarray, count: int = OVERLAY_TILES, columns: int = 3, label
     return np.vstack(rows)
 
 
+def initial_camera(episode: Episode, camera: str | None, init: str) -> str | CameraCalibration:
+    """What ``--init`` means for ``episode``: ``"auto"`` is the episode's own calibration of ``camera``
+    (the first non-wrist camera when None) when it has one, else ``"preset"``; anything else as given."""
+    if init != "auto":
+        return init
+    name = camera or next((c for c in episode.cameras if not c.startswith("wrist")), None)
+    given = episode.calibration.get(name) if name is not None else None
+    return given if given is not None else "preset"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m rebot_lerobot.calibrate", description=__doc__.split("\n\n")[1])
     parser.add_argument("dataset", help="dataset path or Hub repo id (anything open_source reads)")
     parser.add_argument("--episode", type=int, action="append", required=True, help="episode index (repeatable)")
     parser.add_argument("--camera", default=None, help="camera key (default: the first non-wrist camera)")
-    parser.add_argument("--init", default="preset", help="preset (robot default), search, a preset name or camera.json")
+    parser.add_argument(
+        "--init",
+        default="auto",
+        help="auto (the dataset's own calibration of the camera, e.g. DROID's extrinsics, else preset), "
+        "preset (the robot's default: SimplerEnv's camera for Bridge, a global search for DROID), search, "
+        "a preset name or a camera.json",
+    )
     parser.add_argument("--out", type=Path, required=True, help="output folder")
     parser.add_argument("--preset", choices=("bridge", "droid"), default=None, help="for RLDS and sample folders")
     parser.add_argument("--shared-scene", action="store_true", help="the episodes share one camera: fit jointly")
@@ -110,7 +128,8 @@ def main(argv: list[str] | None = None) -> int:
         if len(episodes) > 1 and not args.shared_scene:
             print("several --episode values need --shared-scene (one camera for all)", file=sys.stderr)
             return 1
-        result = register(episodes, args.camera, args.init, RegistrationConfig(), args.cache, log=not args.quiet)
+        init = initial_camera(episodes[0], args.camera, args.init)
+        result = register(episodes, args.camera, init, RegistrationConfig(), args.cache, log=not args.quiet)
         args.out.mkdir(parents=True, exist_ok=True)
         result.calibration.save(args.out / "camera.json")
         camera = str(result.calibration.extra.get("camera") or args.camera)
