@@ -338,7 +338,7 @@ def background_hints(calibration: CameraCalibration, twin: TwinRender, camera: s
     """What the twin tells the segmenter of one camera: robot masks, object prompt, gripper track.
 
     Masks and track are read at video times (the registration's ``time_offset_frames``); the object
-    prompt is the grasp centre projected at the grasp frame.
+    prompt is the grasp centre projected at the grasp frame, none when that falls outside the frame.
     """
     from rebot_lerobot.background.segment import SegmentHints
 
@@ -347,7 +347,10 @@ def background_hints(calibration: CameraCalibration, twin: TwinRender, camera: s
     track = shift_track(calibration.project(twin.result.grasp_center_m), shift)
     point = None
     if events.t_grasp is not None and np.isfinite(track[events.t_grasp]).all():
-        point = (float(track[events.t_grasp, 0]), float(track[events.t_grasp, 1]))
+        u, v = (float(c) for c in track[events.t_grasp])
+        # A grasp out of this camera's view prompts nothing here; the other evidence still applies.
+        if 0 <= u <= calibration.width - 1 and 0 <= v <= calibration.height - 1:
+            point = (u, v)
     return SegmentHints(
         robot_masks=masks_at_video_times(twin.robot_masks[camera], shift),
         object_point=point,

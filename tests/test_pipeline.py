@@ -14,7 +14,9 @@ from lerobot.datasets import LeRobotDataset
 from rebot_lerobot.pipeline import (
     SynthConfig,
     Variant,
+    background_hints,
     masks_at_video_times,
+    render_robot_twin,
     resolve_cameras,
     run,
     shift_track,
@@ -152,6 +154,25 @@ def test_registered_time_offset_moves_the_removal_masks_and_track() -> None:
     track = np.column_stack([np.arange(5.0) * 10, np.zeros(5)])
     assert shift_track(track, -0.5)[2, 0] == pytest.approx(15.0)
     assert shift_track(track, 0.5)[4, 0] == pytest.approx(40.0)  # clamped at the end
+
+
+def test_grasp_out_of_view_prompts_no_object(sample: Path) -> None:
+    """The object prompt is the grasp point projected into the camera; outside the frame there is none."""
+    episode = LeRobotSource(sample).load(0)
+    cameras = resolve_cameras(episode, "preset")
+    name, camera = next(iter(cameras.items()))
+    twin = render_robot_twin(episode, cameras, "state")
+    hints = background_hints(camera, twin, name)
+    assert hints.object_point is not None and hints.grasp_frame is not None
+    u, v = hints.object_point
+    assert 0 <= u < camera.width and 0 <= v < camera.height
+    # The same camera with its principal point a frame width to the left: the grasp falls off the image.
+    K = camera.K.copy()
+    K[0, 2] -= camera.width
+    aside = CameraCalibration(camera.width, camera.height, K, camera.T_world_from_camera, dict(camera.extra))
+    hints_aside = background_hints(aside, twin, name)
+    assert hints_aside.object_point is None
+    assert hints_aside.grasp_frame == hints.grasp_frame  # the rest of the evidence is unchanged
 
 
 def test_generic_guess_cameras_are_warned_about(caplog: pytest.LogCaptureFixture) -> None:
