@@ -53,6 +53,7 @@ import numpy as np
 from rebot_lerobot.calibrate.pnp import (
     ALL,
     NUM_PARAMS,
+    POSE,
     POSE_FOCAL,
     CameraModel,
     fit_camera_to_tip,
@@ -442,10 +443,11 @@ def global_search(
     width: int,
     height: int,
     focal_factors: Sequence[float] = (0.85, 1.15),
-    shortlist: int = 150,
+    shortlist: int = 2000,
     keep: int = 5,
     evals: int = 200,
     blob_track: tuple[np.ndarray, np.ndarray] | None = None,
+    fit_focal: bool = True,
 ) -> CameraCalibration:
     """A coarse camera with no prior: look-at cameras all around the workspace.
 
@@ -462,12 +464,16 @@ def global_search(
         width: Source image width.
         height: Source image height.
         focal_factors: Focal factors tried.
-        shortlist: Candidates scored by silhouette IoU.
+        shortlist: Candidates scored by silhouette IoU. The cheap score saturates: on a synthetic DROID
+            view (``benchmarks/registration_synthetic.py``) 1431 of 5850 candidates scored 1.0, and a
+            shortlist of 150 of them missed the true camera's basin (found 0.66 m / 73 deg off; with
+            2000: 0.19 m / 12 deg). Costs about 25 ms per candidate at 12 frames.
         keep: Candidates refined.
         evals: Evaluations per refined candidate.
         blob_track: Optional ``(points (N, 3), uv (N, 2))``: the gripper's centre per frame and the centroid
             of the dark moving blob (the black gripper) in the image, NaN where none; a RANSAC PnP of
             it at each focal factor adds candidates.
+        fit_focal: Refine the focal length of the best candidates too (else pose only).
 
     Returns:
         The best camera found.
@@ -521,7 +527,8 @@ def global_search(
     for index in order[np.argsort(scores)[:keep]]:
         model = CameraModel(candidates[int(index)])
         loss = _SilhouetteLoss(model, posed, regions, 80)
-        x, value = _refine(loss, np.zeros(NUM_PARAMS), POSE_FOCAL, _steps(model, centre, POSE_FOCAL, 2.0), evals)
+        free = POSE_FOCAL if fit_focal else POSE
+        x, value = _refine(loss, np.zeros(NUM_PARAMS), free, _steps(model, centre, free, 2.0), evals)
         if value < best_value:
             best, best_value = model.calibration(x), value
     return best
@@ -794,7 +801,9 @@ def _register(
             blobs.append(dark_blob_track(d.video, d.region_raw))
         track = (np.concatenate(centres), np.concatenate(blobs))
         searched = [p.subset(i) for p, i in zip(coarse, subset, strict=True)]
-        initial = global_search(searched, raw, robot_type, W, H, config.search_focal_factors, blob_track=track)
+        initial = global_search(
+            searched, raw, robot_type, W, H, config.search_focal_factors, blob_track=track, fit_focal=config.fit_focal
+        )
         method.insert(0, "global_search")
     initial.extra.setdefault("preset", init_label)
     model = CameraModel(initial)

@@ -1,0 +1,81 @@
+"""Registration from no initial camera on a synthetic DROID view whose camera is known (prints figures).
+
+The recorded joints of a shared DROID episode pose the Panda twin, rendered by MuJoCo from a known
+look-at camera (eye 0.35, 0.55, 0.55 m looking at 0.5, 0.0, 0.15 m; ZED 2 intrinsics at 320x192)
+over a smooth random texture, and registered back with ``init="search"``, as a DROID exterior camera
+without extrinsics is. The evidence is ideal (no clutter, no people, no white-on-white), so what this
+measures is the global search and the fit: camera position and rotation error, focal length, IoU,
+reprojection, seconds.
+
+    MENAGERIE_ROOT=../shared/menagerie MUJOCO_GL=egl HF_HUB_OFFLINE=1 \\
+        .venv/bin/python benchmarks/registration_synthetic.py [--episode 6]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from rebot_lerobot.calibrate import RegionConfig, RegistrationConfig, RobotSilhouette, register, render_robot
+from rebot_lerobot.frames import ArrayFrames
+from rebot_lerobot.replay.controller import track_states
+from rebot_lerobot.sources.samples import SamplesSource
+from rebot_lerobot.twin.camera import CameraCalibration, look_at_camera, zed2_intrinsics
+from rebot_lerobot.twin.scene import Scene, SceneConfig
+
+SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "droid"
+WIDTH, HEIGHT = 320, 192
+EYE_M, TARGET_M = np.array([0.35, 0.55, 0.55]), np.array([0.5, 0.0, 0.15])
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--episode", type=int, default=6, help="shared DROID episode whose joints are replayed")
+    args = parser.parse_args(argv)
+    if not SHARED.exists():
+        print(f"shared data not found at {SHARED}", file=sys.stderr)
+        return 1
+    episode = SamplesSource(SHARED, "droid").load(args.episode)
+    scene = Scene(SceneConfig("franka_panda_robotiq_2f85", table_height_m=-10.0))
+    qpos = track_states(scene, episode).qpos
+    look = look_at_camera(EYE_M, TARGET_M, WIDTH, HEIGHT, 60.0)
+    truth = CameraCalibration(WIDTH, HEIGHT, zed2_intrinsics(WIDTH, HEIGHT), look.T_world_from_camera)
+    masks, rgb = render_robot(
+        "franka_panda_robotiq_2f85", truth, qpos, episode.gripper.astype(float), RobotSilhouette(scene), rgb=True
+    )
+    scene.close()
+    assert rgb is not None
+    rng = np.random.default_rng(3)
+    coarse = rng.integers(60, 200, size=(HEIGHT // 12, WIDTH // 12, 3)).astype(np.uint8)
+    background = cv2.resize(coarse, (WIDTH, HEIGHT), interpolation=cv2.INTER_CUBIC)
+    video = np.where(masks[..., None], rgb, background[None]).astype(np.uint8)
+    synthetic = dataclasses.replace(
+        episode, cameras={"exterior_1_left": ArrayFrames(video)}, calibration={}, warnings=[]
+    )
+    # The twin renders a grey robot: the real Panda's appearance gate does not apply.
+    config = RegistrationConfig(region=RegionConfig(use_appearance=False))
+    started = time.time()
+    result = register(synthetic, "exterior_1_left", init="search", config=config)
+    seconds = time.time() - started
+    found, true_T = result.calibration.T_world_from_camera, truth.T_world_from_camera
+    position_error = float(np.linalg.norm(found[:3, 3] - true_T[:3, 3]))
+    cosine = np.clip((np.trace(found[:3, :3].T @ true_T[:3, :3]) - 1) / 2, -1, 1)
+    print(f"episode {episode.episode_id}: {episode.length} frames, robot {masks.mean():.1%} of the image")
+    print(f"camera position error   {position_error:.3f} m")
+    print(f"camera rotation error   {np.degrees(np.arccos(cosine)):.2f} deg")
+    print(f"focal fx                {result.calibration.K[0, 0]:.1f} px (truth {truth.K[0, 0]:.1f})")
+    print(f"silhouette IoU          {result.silhouette_iou:.3f}")
+    print(f"reprojection median     {result.reprojection_px_median:.2f} px")
+    print(f"confident               {result.confident}")
+    print(f"seconds                 {seconds:.1f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
