@@ -212,8 +212,8 @@ def resolve_cameras(
         cache_dir: Registration cache for ``"auto"``.
         registration: Registration parameters for ``"auto"`` (default: :class:`RegistrationConfig`'s).
 
-    A registration that is not confident is never used: the preset stays, with a warning. Cameras
-    without any calibration (a wrist camera) are left out.
+    A registration that is not confident is never used: the preset, or the dataset's own camera, stays,
+    with a warning. Cameras without any calibration (a wrist camera) are left out.
     """
     cameras = default_cameras(episode)
     found: dict[str, CameraCalibration] = {}

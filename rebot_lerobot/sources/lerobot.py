@@ -261,7 +261,9 @@ class LeRobotSource(EpisodeSource):
             calibration=calibration,
         )
 
-    def _dataset_extrinsics(self, cameras: dict[str, Frames], start: int, episode_id: str) -> dict:
+    def _dataset_extrinsics(
+        self, cameras: dict[str, Frames], start: int, episode_id: str
+    ) -> dict[str, CameraCalibration]:
         """Cameras the dataset calibrates itself (DROID's ``camera_extrinsics.<camera>``), Franka only."""
         if self.robot_type != "franka_panda_robotiq_2f85":
             return {}
