@@ -34,7 +34,7 @@ from rebot_lerobot.sinks.lerobot import LeRobotSink, VideoSettings
 from rebot_lerobot.sources.base import EpisodeSource
 from rebot_lerobot.synth.composite import CompositeConfig, ShadowBlob, appearance_gain, composite_frame
 from rebot_lerobot.synth.instruction import rewrite_instruction
-from rebot_lerobot.twin.camera import CameraCalibration
+from rebot_lerobot.twin.camera import CameraCalibration, is_guess
 
 if TYPE_CHECKING:
     from rebot_lerobot.background.segment import SegmentHints
@@ -189,10 +189,6 @@ class EpisodeOutcome:
     report: dict[str, object] = field(default_factory=dict)
 
 
-GUESS_PRESETS = ("droid_exterior", "droid_exterior_1", "droid_exterior_2")
-"""Camera presets that are starting points for registration, not calibrations (warned about when used)."""
-
-
 def resolve_cameras(
     episode: Episode,
     calibration: str | None,
@@ -247,7 +243,7 @@ def resolve_cameras(
                     break
     cameras.update(found)
     for name, camera in cameras.items():
-        if name in episode.cameras and str(camera.extra.get("preset", "")) in GUESS_PRESETS:
+        if name in episode.cameras and is_guess(camera):
             logger.warning(
                 "%s/%s: camera is the generic guess %r, not a calibration: the composited robot will not sit "
                 "on the real one. Register it (--calibration auto, or python -m rebot_lerobot.calibrate) or "
@@ -466,7 +462,7 @@ def process_episode(
         return outcome
     cache_root = Path(config.background_cache) if config.background_cache else Path(config.out + ".rebot-cache")
     cameras = resolve_cameras(episode, config.calibration, cache_root / "calibration")
-    guessed = [name for name, camera in cameras.items() if str(camera.extra.get("preset", "")) in GUESS_PRESETS]
+    guessed = [name for name, camera in cameras.items() if is_guess(camera)]
     plan, reason = None, None
     if guessed and not config.allow_guess_cameras:
         reason = (

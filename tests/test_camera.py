@@ -13,6 +13,7 @@ from rebot_lerobot.twin.camera import (
     camera_from_pose6,
     camera_preset,
     droid_camera,
+    is_guess,
     look_at_camera,
     simplerenv_bridge_camera,
 )
@@ -67,6 +68,9 @@ def test_droid_pose6_camera_and_its_refusals() -> None:
     assert camera.K[0, 0] == pytest.approx(523.0 / 4) and camera.K[1, 1] == pytest.approx(523.0 / 4)
     ahead = camera.T_world_from_camera[:3, 3] + 0.5 * camera.T_world_from_camera[:3, 2]
     np.testing.assert_allclose(camera.project(ahead[None])[0], [159.5, 89.5], atol=1e-9)
+    assert not is_guess(camera)  # the dataset's own extrinsics: approximate, but no generic guess
+    assert is_guess(camera_preset("droid_exterior_1")) and is_guess(camera_preset("droid_exterior_2"))
+    assert not is_guess(camera_preset("simplerenv_bridge"))
     assert droid_camera(np.zeros(6), 320, 180, origin="x") is None  # the release's "unknown"
     assert droid_camera(np.full(6, np.nan), 320, 180, origin="x") is None
     with pytest.raises(CameraError, match="6 finite numbers"):

@@ -18,7 +18,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from rebot_lerobot.calibrate.fit import Registration, RegistrationConfig, register, twin_masks_for
+from rebot_lerobot.calibrate.fit import (
+    Registration,
+    RegistrationConfig,
+    default_static_camera,
+    register,
+    twin_masks_for,
+)
 from rebot_lerobot.episode import Episode
 from rebot_lerobot.errors import RebotError
 from rebot_lerobot.twin.camera import CameraCalibration
@@ -92,7 +98,7 @@ def initial_camera(episode: Episode, camera: str | None, init: str) -> str | Cam
     (the first non-wrist camera when None) when it has one, else ``"preset"``; anything else as given."""
     if init != "auto":
         return init
-    name = camera or next((c for c in episode.cameras if not c.startswith("wrist")), None)
+    name = camera or default_static_camera(episode)
     given = episode.calibration.get(name) if name is not None else None
     return given if given is not None else "preset"
 

@@ -667,6 +667,11 @@ def _posed_at(silhouette: RobotSilhouette, data: _EpisodeData, frames: np.ndarra
     return silhouette.pose(qpos, gripper)
 
 
+def default_static_camera(episode: Episode) -> str | None:
+    """The first camera that does not move with the gripper (not ``wrist*``), or None."""
+    return next((c for c in episode.cameras if not c.startswith("wrist")), None)
+
+
 def register(
     episodes: Episode | Sequence[Episode],
     camera: str | None = None,
@@ -700,7 +705,7 @@ def register(
     if len(robot_types) != 1:
         raise CalibrationError(f"episodes of one scene must share a robot type, got {sorted(robot_types)}")
     robot_type = episodes[0].robot_type
-    camera = camera or next((c for c in episodes[0].cameras if not c.startswith("wrist")), None)
+    camera = camera or default_static_camera(episodes[0])
     if camera is None:
         raise CalibrationError(f"episode {episodes[0].episode_id!r} has only wrist cameras")
     if camera.startswith("wrist"):

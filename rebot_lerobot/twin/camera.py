@@ -266,7 +266,8 @@ def camera_preset(name: str) -> CameraCalibration:
     """A built-in camera: ``"simplerenv_bridge"`` (Bridge third-person view) or ``"droid_exterior_{1,2}"``.
 
     The DROID presets are generic guesses (cameras about 1 m to the left / right of the Panda, looking
-    at its workspace), starting points for registration, not calibrations.
+    at its workspace), starting points for registration, not calibrations: their ``extra`` says
+    ``guess: true`` (see :func:`is_guess`).
     """
     if name == "simplerenv_bridge":
         camera = CameraCalibration.from_sapien_pose(
@@ -285,4 +286,11 @@ def camera_preset(name: str) -> CameraCalibration:
             f"unknown camera preset {name!r}; known: simplerenv_bridge, droid_exterior_1, droid_exterior_2"
         )
     camera.extra["preset"] = name
+    if name != "simplerenv_bridge":
+        camera.extra["guess"] = True
     return camera
+
+
+def is_guess(camera: CameraCalibration) -> bool:
+    """Whether ``camera`` is only a generic guess (a DROID preset), not a calibration of a real camera."""
+    return bool(camera.extra.get("guess", False))
