@@ -8,7 +8,10 @@ measures is the global search and the fit: camera position and rotation error, f
 reprojection, seconds.
 
     MENAGERIE_ROOT=../shared/menagerie MUJOCO_GL=egl HF_HUB_OFFLINE=1 \\
-        .venv/bin/python benchmarks/registration_synthetic.py [--episode 6]
+        .venv/bin/python benchmarks/registration_synthetic.py [--episode 6] [--fixed-focal]
+
+``--fixed-focal`` holds the ZED 2 focal length everywhere (search and fit), as for a DROID camera
+whose intrinsics are known.
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ EYE_M, TARGET_M = np.array([0.35, 0.55, 0.55]), np.array([0.5, 0.0, 0.15])
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--episode", type=int, default=6, help="shared DROID episode whose joints are replayed")
+    parser.add_argument("--fixed-focal", action="store_true", help="hold the ZED 2 focal length (search and fit)")
     args = parser.parse_args(argv)
     if not SHARED.exists():
         print(f"shared data not found at {SHARED}", file=sys.stderr)
@@ -60,6 +64,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     # The twin renders a grey robot: the real Panda's appearance gate does not apply.
     config = RegistrationConfig(region=RegionConfig(use_appearance=False))
+    if args.fixed_focal:
+        config = dataclasses.replace(config, fit_focal=False, fit_aspect=False, search_focal_factors=(1.0,))
     started = time.time()
     result = register(synthetic, "exterior_1_left", init="search", config=config)
     seconds = time.time() - started
