@@ -14,11 +14,13 @@ Targets: Bridge IoU >= 0.8 and reprojection <= 8 px; DROID IoU >= 0.75 and repro
 Usage::
 
     python benchmarks/registration.py [--out /tmp/calib_overlays] [--only bridge|droid] [--episodes 0 3]
+        [--cameras exterior_1_left] [--focal auto|fit|hold] [--static-fraction F]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -27,7 +29,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from rebot_lerobot.calibrate import CalibrationError, register
+from rebot_lerobot.calibrate import CalibrationError, RegistrationConfig, register
 from rebot_lerobot.calibrate.__main__ import overlay_frames, tile
 from rebot_lerobot.sources.samples import SamplesSource
 
@@ -56,7 +58,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("/tmp/calib_overlays"))
     parser.add_argument("--only", choices=("bridge", "droid"), default=None)
     parser.add_argument("--episodes", type=int, nargs="*", default=None, help="episode positions to run")
+    parser.add_argument(
+        "--focal", choices=("auto", "fit", "hold"), default="auto", help="RegistrationConfig.fit_focal: None/True/False"
+    )
+    parser.add_argument(
+        "--static-fraction", type=float, default=None, help="RegistrationConfig.static_fraction; <= 0: None"
+    )
+    parser.add_argument("--cameras", nargs="*", default=None, help="only these camera keys")
     args = parser.parse_args(argv)
+    config = RegistrationConfig()
+    if args.focal != "auto":
+        config = dataclasses.replace(config, fit_focal=args.focal == "fit")
+    if args.static_fraction is not None:
+        config = dataclasses.replace(config, static_fraction=args.static_fraction if args.static_fraction > 0 else None)
     if not SHARED.exists():
         print(f"shared data not found at {SHARED}", file=sys.stderr)
         return 1
@@ -69,11 +83,13 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(header)
     for dataset, source, index, camera in runs(args.only, args.episodes):
+        if args.cameras and camera not in args.cameras:
+            continue
         episode = source.load(index)
         name = f"{dataset}_{episode.episode_id.split('/')[-1]}_{camera}"
         start = time.time()
         try:
-            result = register(episode, camera)
+            result = register(episode, camera, config=config)
         except CalibrationError as exc:
             print(f"{episode.episode_id:22s} {camera:16s} failed: {exc}")
             rows.append({"episode": episode.episode_id, "camera": camera, "error": str(exc)})

@@ -8,10 +8,12 @@ measures is the global search and the fit: camera position and rotation error, f
 reprojection, seconds.
 
     MENAGERIE_ROOT=../shared/menagerie MUJOCO_GL=egl HF_HUB_OFFLINE=1 \\
-        .venv/bin/python benchmarks/registration_synthetic.py [--episode 6] [--fixed-focal]
+        .venv/bin/python benchmarks/registration_synthetic.py [--episode 6] [--focal auto|fit|hold]
+            [--static-fraction F]
 
-``--fixed-focal`` holds the ZED 2 focal length everywhere (search and fit), as for a DROID camera
-whose intrinsics are known.
+By default the ZED 2 focal length is held (search and fit), as for every DROID camera
+(``calibrate.fit.KNOWN_INTRINSICS_ROBOTS``); ``--focal fit`` frees it. ``--static-fraction 0`` scores
+the pixels where the twin never moves too (``RegistrationConfig.static_fraction = None``).
 """
 
 from __future__ import annotations
@@ -40,7 +42,12 @@ EYE_M, TARGET_M = np.array([0.35, 0.55, 0.55]), np.array([0.5, 0.0, 0.15])
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--episode", type=int, default=6, help="shared DROID episode whose joints are replayed")
-    parser.add_argument("--fixed-focal", action="store_true", help="hold the ZED 2 focal length (search and fit)")
+    parser.add_argument(
+        "--focal", choices=("auto", "fit", "hold"), default="auto", help="RegistrationConfig.fit_focal: None/True/False"
+    )
+    parser.add_argument(
+        "--static-fraction", type=float, default=None, help="RegistrationConfig.static_fraction; <= 0: None"
+    )
     args = parser.parse_args(argv)
     if not SHARED.exists():
         print(f"shared data not found at {SHARED}", file=sys.stderr)
@@ -64,8 +71,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     # The twin renders a grey robot: the real Panda's appearance gate does not apply.
     config = RegistrationConfig(region=RegionConfig(use_appearance=False))
-    if args.fixed_focal:
-        config = dataclasses.replace(config, fit_focal=False, fit_aspect=False, search_focal_factors=(1.0,))
+    if args.focal != "auto":
+        config = dataclasses.replace(config, fit_focal=args.focal == "fit")
+    if args.static_fraction is not None:
+        config = dataclasses.replace(config, static_fraction=args.static_fraction if args.static_fraction > 0 else None)
     started = time.time()
     result = register(synthetic, "exterior_1_left", init="search", config=config)
     seconds = time.time() - started

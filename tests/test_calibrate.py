@@ -120,6 +120,31 @@ def test_silhouette_rasteriser_matches_mujoco(synthetic: dict[str, object]) -> N
     assert (exact & ~raster).sum() < 0.02 * exact.sum()  # convex pieces contain the mesh
 
 
+def test_silhouette_loss_leaves_out_the_robot_parts_that_never_move(synthetic: dict[str, object]) -> None:
+    """Moving foreground cannot see the base: scored there, the true camera looks wrong."""
+    from rebot_lerobot.calibrate.fit import _SilhouetteLoss
+    from rebot_lerobot.twin.camera import look_at_camera
+
+    episode: Episode = synthetic["episode"]
+    silhouette = RobotSilhouette(synthetic["scene"])
+    qpos = np.asarray(synthetic["qpos"])
+    # From the side, at the base's height: the base and shoulder are in view in every frame.
+    side = look_at_camera(np.array([0.15, -0.55, 0.25]), np.array([0.15, 0.0, 0.1]), WIDTH, HEIGHT, 70.0)
+    masks, _ = render_robot("widowx_250s", side, qpos, episode.gripper, silhouette)
+    static = masks.mean(axis=0) >= 0.95
+    assert static.sum() > 0.01 * static.size
+    region = masks & ~static  # what a moving-foreground region sees of the true twin
+    posed = [silhouette.pose(qpos, episode.gripper)]
+    model = CameraModel(side)
+    with_static = _SilhouetteLoss(model, posed, [region], 160)
+    without_static = _SilhouetteLoss(model, posed, [region], 160, static_fraction=0.9)
+    truth, moved = np.zeros(8), np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.03, 0.0, 0.0])  # along the optical axis
+    # The convex pieces are not the meshes, and parts that rarely move count: not exactly 0.
+    assert without_static(truth) < 0.2
+    assert with_static(truth) > 2 * without_static(truth)
+    assert without_static(truth) < without_static(moved)
+
+
 def test_gripper_tracker_recovers_a_shift(synthetic: dict[str, object]) -> None:
     scene = synthetic["scene"]
     episode: Episode = synthetic["episode"]

@@ -18,19 +18,22 @@ Pipeline for one camera of one or several episodes (several = one scene, one sha
    and a RANSAC PnP + robust Levenberg-Marquardt fits pose, focal and a small correction of the
    fingertip point (regularised, sigma 1 cm). Kept only if its silhouette score is better.
 4. **Silhouette refinement + time offset.** Nelder-Mead on ``1 - soft IoU`` between the twin's
-   silhouette and the real region over up to ``loss_frames`` frames, coarse to fine (80, 160, 320 px
-   long side), pose + focal (+ pixel aspect after a global search). After the coarse level the loss
+   silhouette and the real region over up to ``loss_frames`` frames (leaving out pixels the twin covers
+   in almost every frame: the moving-foreground region cannot see robot parts that never move),
+   coarse to fine (80, 160, 320 px long side), pose + focal (+ pixel aspect after a global search; the
+   focal is held where the cameras' intrinsics are known: DROID's ZED 2). After the coarse level the loss
    is evaluated for each video-to-state offset in ``time_offsets`` (frames; states interpolated in
    joint space) and the finer levels run at the best one; ``subframe_step`` either side is tried last.
 5. **Quality.** The twin is rendered by MuJoCo (segmentation pass) at the source resolution for every
    frame: IoU against the real region (summed over frames; for the WidowX the region is first refined
    by colour, :func:`~rebot_lerobot.calibrate.track.refine_robot_region`), over all pixels and over the
    observable ones (:func:`~rebot_lerobot.calibrate.track.unobservable_mask`: not where the background
-   itself has the robot's colour); ``confident`` uses the all-pixel IoU; the gripper tracked with the final camera
-   as prior, the fingertip correction (``ee_offset_m``) fitted with the camera fixed, and the median
-   reprojection error of the corrected fingertip point. The initial camera is scored against the same
-   region and track. IoU, reprojection and the tracked fraction must pass their thresholds for
-   ``confident``; failures are reported (``confident: false`` with reasons), never silently used.
+   itself has the robot's colour, nor where the twin never moves away: ``static_fraction``);
+   ``confident`` uses the all-pixel IoU; the gripper tracked with the final camera as prior, the
+   fingertip correction (``ee_offset_m``) fitted with the camera fixed, and the median reprojection
+   error of the corrected fingertip point. The initial camera is scored against the same region and
+   track. IoU, reprojection and the tracked fraction must pass their thresholds for ``confident``;
+   failures are reported (``confident: false`` with reasons), never silently used.
 
 Results are cached on disk per episode(s) + camera + video identity + parameters (:class:`RegistrationCache`).
 """
@@ -97,15 +100,22 @@ ROBOT_REGION_DESCRIPTION = (
     "(thin cables removed), connected components within 10% of the image diagonal of the fitted twin kept whole; "
     "WidowX: then refined by GrabCut in a band of 3% of the diagonal around the twin (motion evidence and "
     "robot-coloured twin pixels start as probable robot). IoU is reported over all pixels and over observable "
-    "pixels (leaving out where the robot-free background has the robot's colour: black on black)"
+    "pixels (leaving out where the robot-free background has the robot's colour: black on black, and "
+    "where the twin stays in at least 90% of the frames: robot parts that never move are not moving foreground)"
 )
 
 REFINE_ROBOTS = ("widowx_250s",)
 """Robots whose real region is refined by colour by default (see ``RegistrationConfig.refine_region``).
 On the shared DROID episodes it made IoU worse: ep0 exterior_1 0.36 -> 0.19, ep5 exterior_2 0.70 -> 0.45."""
 
-CACHE_VERSION = 2
+CACHE_VERSION = 3
 """Bumped when results change in ways the parameters do not capture."""
+
+KNOWN_INTRINSICS_ROBOTS = ("franka_panda_robotiq_2f85",)
+"""Robots whose datasets' cameras have known intrinsics, so the focal length is held by default
+(``RegistrationConfig.fit_focal=None``): DROID's ZED 2 (:func:`~rebot_lerobot.twin.camera.zed2_intrinsics`).
+On the synthetic DROID view (``benchmarks/registration_synthetic.py``) the free focal trades against
+the distance (0.18 m, 7.5 deg off, fx 200 against 131); held, the search lands 1.1 cm and 1.7 deg off."""
 
 DEFAULT_PRESETS: dict[str, str | None] = {"widowx_250s": "simplerenv_bridge", "franka_panda_robotiq_2f85": None}
 """Initial camera per robot type; None = global search (DROID's exterior cameras move between scenes)."""
@@ -121,11 +131,14 @@ class RegistrationConfig:
         loss_frames: Frames in the silhouette loss (evenly spaced over frames with robot pixels).
         search_frames: Of those, the frames that score a global search's candidates.
         max_frames: Frames read per episode (evenly spaced) when it is longer.
-        fit_focal: Fit the focal length (else the initial camera's).
+        fit_focal: Fit the focal length; False holds the initial camera's everywhere (the global search
+            tries only its focal guess); None = hold it for robots whose cameras have known intrinsics
+            (:data:`KNOWN_INTRINSICS_ROBOTS`), fit it otherwise.
         fit_aspect: Fit fy/fx as well; None = only when the initial camera came from a global search.
         time_offsets: Video-to-state offsets tried (frames); empty = assume 0.
         tip_offset_sigma_m: Prior sigma of the tip point's correction (the ``ee_offset_m``).
-        search_focal_factors: Focal factors tried by the global search around its focal guess.
+        search_focal_factors: Focal factors tried by the global search around its focal guess (when the
+            focal is fitted).
         min_iou: ``confident`` needs at least this silhouette IoU.
         max_reprojection_fraction: ... and at most this median reprojection error, as a fraction of the
             image diagonal (0.0125: 10 px at 640x480, 4.7 px at 320x192).
@@ -141,6 +154,12 @@ class RegistrationConfig:
             level and before the quality figures; None = for robots with a distinctive colour only
             (:data:`REFINE_ROBOTS`: the black WidowX; the white-and-black Panda on white tables is not).
         refine_band_fraction: Half width of that refinement's band around the twin (diagonal fraction).
+        static_fraction: Pixels the twin covers in at least this fraction of the frames are left out
+            of the silhouette loss and of the observable IoU: the real region is moving foreground, which
+            cannot see robot parts that never move (a DROID camera's view of the Panda's base and
+            shoulder). Scored there, IoU prefers a farther camera that shrinks the twin onto the moving
+            links (synthetic DROID view, focal held: 4.5 cm / 6.8 deg off with them scored, 1.1 cm /
+            1.7 deg without). None scores every pixel.
     """
 
     levels: tuple[int, ...] = (80, 160, 320)
@@ -148,7 +167,7 @@ class RegistrationConfig:
     loss_frames: int = 30
     search_frames: int = 12
     max_frames: int = 160
-    fit_focal: bool = True
+    fit_focal: bool | None = None
     fit_aspect: bool | None = None
     time_offsets: tuple[float, ...] = (-2.0, -1.5, -1.0, -0.5, 0.0, 0.5, 1.0, 1.5, 2.0)
     tip_offset_sigma_m: float = 0.01
@@ -163,6 +182,7 @@ class RegistrationConfig:
     subframe_step: float = 0.25
     refine_region: bool | None = None
     refine_band_fraction: float = 0.03
+    static_fraction: float | None = 0.9
 
     def params(self) -> dict[str, object]:
         return asdict(self)
@@ -338,8 +358,10 @@ class _SilhouetteLoss:
         regions: list[np.ndarray],
         long_side: int,
         supersample: int = 2,
+        static_fraction: float | None = None,
     ) -> None:
         self.model = model
+        self.static_fraction = static_fraction
         self.posed = posed
         W, H = model.base.width, model.base.height
         self.width, self.height = _level_size(W, H, long_side)
@@ -381,8 +403,12 @@ class _SilhouetteLoss:
     def __call__(self, x: np.ndarray) -> float:
         inter = union = 0.0
         for mask, target in zip(self.masks(x), self.targets, strict=True):
-            inter += float(np.minimum(mask, target).sum())
-            union += float(np.maximum(mask, target).sum())
+            overlap, either = np.minimum(mask, target), np.maximum(mask, target)
+            if self.static_fraction is not None and len(mask) > 1:
+                moving = (mask.mean(axis=0) < self.static_fraction).astype(np.float32)
+                overlap, either = overlap * moving, either * moving
+            inter += float(overlap.sum())
+            union += float(either.sum())
         return 1.0 - inter / max(union, 1.0)
 
 
@@ -448,6 +474,7 @@ def global_search(
     evals: int = 200,
     blob_track: tuple[np.ndarray, np.ndarray] | None = None,
     fit_focal: bool = True,
+    static_fraction: float | None = None,
 ) -> CameraCalibration:
     """A coarse camera with no prior: look-at cameras all around the workspace.
 
@@ -521,12 +548,14 @@ def global_search(
             order.append(len(candidates))
             candidates.append(camera)
     order = np.array(order)
-    probe = _SilhouetteLoss(CameraModel(candidates[int(order[0])]), posed, regions, 64, supersample=1)
+    probe = _SilhouetteLoss(
+        CameraModel(candidates[int(order[0])]), posed, regions, 64, supersample=1, static_fraction=static_fraction
+    )
     scores = np.array([probe.rebased(CameraModel(candidates[int(i)]))(np.zeros(NUM_PARAMS)) for i in order])
     best, best_value = candidates[int(order[0])], float("inf")
     for index in order[np.argsort(scores)[:keep]]:
         model = CameraModel(candidates[int(index)])
-        loss = _SilhouetteLoss(model, posed, regions, 80)
+        loss = _SilhouetteLoss(model, posed, regions, 80, static_fraction=static_fraction)
         free = POSE_FOCAL if fit_focal else POSE
         x, value = _refine(loss, np.zeros(NUM_PARAMS), free, _steps(model, centre, free, 2.0), evals)
         if value < best_value:
@@ -793,6 +822,7 @@ def _register(
     centre = np.median(np.concatenate([p.tcp for p in coarse]), axis=0)
 
     initial, init_label = resolve_init(init, robot_type, W, H)
+    fit_focal = config.fit_focal if config.fit_focal is not None else robot_type not in KNOWN_INTRINSICS_ROBOTS
     method = ["silhouette"]
     if initial is None:
         say("no initial camera: global search")
@@ -807,14 +837,22 @@ def _register(
         track = (np.concatenate(centres), np.concatenate(blobs))
         searched = [p.subset(i) for p, i in zip(coarse, subset, strict=True)]
         initial = global_search(
-            searched, raw, robot_type, W, H, config.search_focal_factors, blob_track=track, fit_focal=config.fit_focal
+            searched,
+            raw,
+            robot_type,
+            W,
+            H,
+            config.search_focal_factors if fit_focal else (1.0,),
+            blob_track=track,
+            fit_focal=fit_focal,
+            static_fraction=config.static_fraction,
         )
         method.insert(0, "global_search")
     initial.extra.setdefault("preset", init_label)
     model = CameraModel(initial)
     fit_aspect = config.fit_aspect if config.fit_aspect is not None else init_label == "search"
     free = ALL.copy() if fit_aspect else POSE_FOCAL.copy()
-    if not config.fit_focal:
+    if not fit_focal:
         free[6:] = False
     x = np.zeros(NUM_PARAMS)
     regions = refresh(x, 0.0)
@@ -831,7 +869,7 @@ def _register(
             model, x, ee, rot, twin.tip_m, uv, valid, free=free & POSE_FOCAL,
             offset_sigma_m=config.tip_offset_sigma_m, inlier_px=0.03 * diagonal,
         )  # fmt: skip
-        coarse_loss = _SilhouetteLoss(model, coarse, regions, config.levels[0])
+        coarse_loss = _SilhouetteLoss(model, coarse, regions, config.levels[0], static_fraction=config.static_fraction)
         if coarse_loss(point_fit.x) < coarse_loss(x):
             x = point_fit.x
             method.insert(-1, "pnp")
@@ -840,7 +878,11 @@ def _register(
     def level_loss(level: int, shift: float, regions: list[np.ndarray]) -> _SilhouetteLoss:
         long_side = config.levels[level]
         return _SilhouetteLoss(
-            model, posed_list(twin.coarse if long_side < 200 else twin.fine, shift), regions, long_side
+            model,
+            posed_list(twin.coarse if long_side < 200 else twin.fine, shift),
+            regions,
+            long_side,
+            static_fraction=config.static_fraction,
         )
 
     def offset_scores(level: int, offsets: Sequence[float]) -> dict[float, float]:
@@ -936,7 +978,10 @@ def _quality(
         _update_region(d, masks, robot_type, config)
         if _refines(config, robot_type):
             d.region = refine_robot_region(d.video, d.region, masks, robot_type, config.refine_band_fraction)
-        observable.append(~unobservable_mask(d.video, masks, robot_type))
+        seen = ~unobservable_mask(d.video, masks, robot_type)
+        if config.static_fraction is not None:
+            seen &= masks.mean(axis=0) < config.static_fraction
+        observable.append(seen)
 
     # Track the gripper with the final camera, fit the tip point's correction (ee_offset_m) with the
     # camera fixed, track again with the corrected point as prior, and measure.
