@@ -8,12 +8,13 @@ measures is the global search and the fit: camera position and rotation error, f
 reprojection, seconds.
 
     MENAGERIE_ROOT=../shared/menagerie MUJOCO_GL=egl HF_HUB_OFFLINE=1 \\
-        .venv/bin/python benchmarks/registration_synthetic.py [--episode 6] [--focal auto|fit|hold]
-            [--static-fraction F]
+        .venv/bin/python benchmarks/registration_synthetic.py [--episode 6] [--init search|truth]
+            [--focal auto|fit|hold] [--static-fraction F]
 
 By default the ZED 2 focal length is held (search and fit), as for every DROID camera
 (``calibrate.fit.KNOWN_INTRINSICS_ROBOTS``); ``--focal fit`` frees it. ``--static-fraction 0`` scores
-the pixels where the twin never moves too (``RegistrationConfig.static_fraction = None``).
+the pixels where the twin never moves too (``RegistrationConfig.static_fraction = None``). ``--init
+truth`` starts a local fit from the true camera, as from a DROID episode's own extrinsics.
 """
 
 from __future__ import annotations
@@ -42,6 +43,12 @@ EYE_M, TARGET_M = np.array([0.35, 0.55, 0.55]), np.array([0.5, 0.0, 0.15])
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--episode", type=int, default=6, help="shared DROID episode whose joints are replayed")
+    parser.add_argument(
+        "--init",
+        choices=("search", "truth"),
+        default="search",
+        help="search: no initial camera (a DROID camera without extrinsics); truth: a local fit from the true camera",
+    )
     parser.add_argument(
         "--focal", choices=("auto", "fit", "hold"), default="auto", help="RegistrationConfig.fit_focal: None/True/False"
     )
@@ -76,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.static_fraction is not None:
         config = dataclasses.replace(config, static_fraction=args.static_fraction if args.static_fraction > 0 else None)
     started = time.time()
-    result = register(synthetic, "exterior_1_left", init="search", config=config)
+    result = register(synthetic, "exterior_1_left", init=truth if args.init == "truth" else "search", config=config)
     seconds = time.time() - started
     found, true_T = result.calibration.T_world_from_camera, truth.T_world_from_camera
     position_error = float(np.linalg.norm(found[:3, 3] - true_T[:3, 3]))
