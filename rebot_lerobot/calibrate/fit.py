@@ -131,10 +131,11 @@ class RegistrationConfig:
         loss_frames: Frames in the silhouette loss (evenly spaced over frames with robot pixels).
         search_frames: Of those, the frames that score a global search's candidates.
         max_frames: Frames read per episode (evenly spaced) when it is longer.
-        fit_focal: Fit the focal length; False holds the initial camera's everywhere (the global search
-            tries only its focal guess); None = hold it for robots whose cameras have known intrinsics
-            (:data:`KNOWN_INTRINSICS_ROBOTS`), fit it otherwise.
-        fit_aspect: Fit fy/fx as well; None = only when the initial camera came from a global search.
+        fit_focal: Fit the focal length; False holds the initial camera's focal and pixel aspect
+            everywhere (the global search tries only its focal guess); None = hold them for robots whose
+            cameras have known intrinsics (:data:`KNOWN_INTRINSICS_ROBOTS`), fit them otherwise.
+        fit_aspect: Fit fy/fx as well (when the focal is fitted); None = only when the initial camera
+            came from a global search.
         time_offsets: Video-to-state offsets tried (frames); empty = assume 0.
         tip_offset_sigma_m: Prior sigma of the tip point's correction (the ``ee_offset_m``).
         search_focal_factors: Focal factors tried by the global search around its focal guess (when the
