@@ -242,10 +242,13 @@ def test_mismatched_motion_is_flagged_and_cli_exits_non_zero(synthetic: dict[str
     (folder / "annotation.json").write_text(json.dumps(annotation))
     write_video(folder / "rgb.mp4", video[:length])
     out = tmp_path / "out"
-    code = calibrate_main([str(tmp_path / "samples"), "--episode", "0", "--out", str(out), "--quiet"])
+    args = [str(tmp_path / "samples"), "--episode", "0", "--out", str(out), "--quiet", "--focal", "hold"]
+    code = calibrate_main(args)
     assert code == 2
     saved = CameraCalibration.load(out / "camera.json")
     assert saved.extra["confident"] is False and saved.extra["reasons"]
+    # --focal hold: the preset's intrinsics, untouched by the fit.
+    np.testing.assert_allclose(saved.K, camera_preset("simplerenv_bridge").scaled(saved.width, saved.height).K)
     assert (out / "overlay.png").stat().st_size > 1000
 
 

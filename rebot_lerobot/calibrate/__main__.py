@@ -103,6 +103,10 @@ def initial_camera(episode: Episode, camera: str | None, init: str) -> str | Cam
     return given if given is not None else "preset"
 
 
+FOCAL_CHOICES: dict[str, bool | None] = {"auto": None, "fit": True, "hold": False}
+"""``--focal`` values and the ``RegistrationConfig.fit_focal`` each means."""
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m rebot_lerobot.calibrate", description=__doc__.split("\n\n")[1])
     parser.add_argument("dataset", help="dataset path or Hub repo id (anything open_source reads)")
@@ -114,6 +118,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="auto (the dataset's own calibration of the camera, e.g. DROID's extrinsics, else preset), "
         "preset (the robot's default: SimplerEnv's camera for Bridge, a global search for DROID), search, "
         "a preset name or a camera.json",
+    )
+    parser.add_argument(
+        "--focal",
+        choices=tuple(FOCAL_CHOICES),
+        default="auto",
+        help="fit or hold the initial camera's focal length; auto holds it where the intrinsics are known "
+        "(DROID's ZED 2) and fits it elsewhere (RegistrationConfig.fit_focal)",
     )
     parser.add_argument("--out", type=Path, required=True, help="output folder")
     parser.add_argument("--preset", choices=("bridge", "droid"), default=None, help="for RLDS and sample folders")
@@ -135,7 +146,8 @@ def main(argv: list[str] | None = None) -> int:
             print("several --episode values need --shared-scene (one camera for all)", file=sys.stderr)
             return 1
         init = initial_camera(episodes[0], args.camera, args.init)
-        result = register(episodes, args.camera, init, RegistrationConfig(), args.cache, log=not args.quiet)
+        config = RegistrationConfig(fit_focal=FOCAL_CHOICES[args.focal])
+        result = register(episodes, args.camera, init, config, args.cache, log=not args.quiet)
         args.out.mkdir(parents=True, exist_ok=True)
         result.calibration.save(args.out / "camera.json")
         camera = str(result.calibration.extra.get("camera") or args.camera)
