@@ -30,7 +30,7 @@ import cv2
 import numpy as np
 
 from rebot_lerobot.calibrate import CalibrationError, RegistrationConfig, register
-from rebot_lerobot.calibrate.__main__ import overlay_frames, tile
+from rebot_lerobot.calibrate.__main__ import FOCAL_CHOICES, overlay_frames, tile
 from rebot_lerobot.sources.samples import SamplesSource
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
@@ -59,16 +59,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--only", choices=("bridge", "droid"), default=None)
     parser.add_argument("--episodes", type=int, nargs="*", default=None, help="episode positions to run")
     parser.add_argument(
-        "--focal", choices=("auto", "fit", "hold"), default="auto", help="RegistrationConfig.fit_focal: None/True/False"
+        "--focal", choices=tuple(FOCAL_CHOICES), default="auto", help="RegistrationConfig.fit_focal: None/True/False"
     )
     parser.add_argument(
         "--static-fraction", type=float, default=None, help="RegistrationConfig.static_fraction; <= 0: None"
     )
     parser.add_argument("--cameras", nargs="*", default=None, help="only these camera keys")
     args = parser.parse_args(argv)
-    config = RegistrationConfig()
-    if args.focal != "auto":
-        config = dataclasses.replace(config, fit_focal=args.focal == "fit")
+    config = RegistrationConfig(fit_focal=FOCAL_CHOICES[args.focal])
     if args.static_fraction is not None:
         config = dataclasses.replace(config, static_fraction=args.static_fraction if args.static_fraction > 0 else None)
     if not SHARED.exists():

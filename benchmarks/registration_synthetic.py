@@ -29,6 +29,7 @@ import cv2
 import numpy as np
 
 from rebot_lerobot.calibrate import RegionConfig, RegistrationConfig, RobotSilhouette, register, render_robot
+from rebot_lerobot.calibrate.__main__ import FOCAL_CHOICES
 from rebot_lerobot.frames import ArrayFrames
 from rebot_lerobot.replay.controller import track_states
 from rebot_lerobot.sources.samples import SamplesSource
@@ -50,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
         help="search: no initial camera (a DROID camera without extrinsics); truth: a local fit from the true camera",
     )
     parser.add_argument(
-        "--focal", choices=("auto", "fit", "hold"), default="auto", help="RegistrationConfig.fit_focal: None/True/False"
+        "--focal", choices=tuple(FOCAL_CHOICES), default="auto", help="RegistrationConfig.fit_focal: None/True/False"
     )
     parser.add_argument(
         "--static-fraction", type=float, default=None, help="RegistrationConfig.static_fraction; <= 0: None"
@@ -78,8 +79,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     # The twin renders a grey robot: the real Panda's appearance gate does not apply.
     config = RegistrationConfig(region=RegionConfig(use_appearance=False))
-    if args.focal != "auto":
-        config = dataclasses.replace(config, fit_focal=args.focal == "fit")
+    config = dataclasses.replace(config, fit_focal=FOCAL_CHOICES[args.focal])
     if args.static_fraction is not None:
         config = dataclasses.replace(config, static_fraction=args.static_fraction if args.static_fraction > 0 else None)
     started = time.time()
