@@ -5,8 +5,8 @@ region that is remade around each fit's own twin, so two fits of one camera are 
 different evidence. To tell which of two camera sets is better without ground truth, this scores
 both against one twin-independent region: the moving foreground gated by the robot's appearance
 (:func:`rebot_lerobot.calibrate.track.segment_robot_region`, no twin left out, no nearness test), over
-the pixels where neither twin stays in at least 90% of the frames (moving foreground cannot see robot
-parts that never move). The region holds whatever else moved, alike for both.
+the pixels where neither twin stays in at least ``RegistrationConfig.static_fraction`` (0.9) of the
+frames (moving foreground cannot see robot parts that never move). The region holds whatever else moved, alike for both.
 
     MENAGERIE_ROOT=../shared/menagerie MUJOCO_GL=egl HF_HUB_OFFLINE=1 \\
         .venv/bin/python -m benchmarks.registration_compare OLD_DIR NEW_DIR [--only droid] [--episodes 0 4]
@@ -24,11 +24,9 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.registration import SHARED, runs
-from rebot_lerobot.calibrate.fit import twin_masks_for
+from rebot_lerobot.calibrate.fit import RegistrationConfig, twin_masks_for, twin_moves
 from rebot_lerobot.calibrate.track import segment_robot_region
 from rebot_lerobot.twin.camera import CameraCalibration
-
-STATIC_FRACTION = 0.9
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -54,7 +52,8 @@ def main(argv: list[str] | None = None) -> int:
         wanted = set(frames.tolist())
         video = np.stack([f for i, f in enumerate(episode.cameras[camera]) if i in wanted])
         region = segment_robot_region(video, episode.robot_type)
-        moving = ~np.logical_or(*(m.mean(axis=0) >= STATIC_FRACTION for m in masks.values()))
+        static_fraction = RegistrationConfig().static_fraction
+        moving = np.logical_and(*(twin_moves(m, static_fraction) for m in masks.values()))
         iou = {}
         for label, m in masks.items():
             twin, real = m[:, moving], region[:, moving]

@@ -1,11 +1,11 @@
-"""Registration from no initial camera on a synthetic DROID view whose camera is known (prints figures).
+"""Registration on a synthetic DROID view whose camera is known (prints figures).
 
 The recorded joints of a shared DROID episode pose the Panda twin, rendered by MuJoCo from a known
 look-at camera (eye 0.35, 0.55, 0.55 m looking at 0.5, 0.0, 0.15 m; ZED 2 intrinsics at 320x192)
 over a smooth random texture, and registered back with ``init="search"``, as a DROID exterior camera
-without extrinsics is. The evidence is ideal (no clutter, no people, no white-on-white), so what this
-measures is the global search and the fit: camera position and rotation error, focal length, IoU,
-reprojection, seconds.
+without extrinsics is (``--init truth``: a local fit from the true camera). The evidence is ideal (no
+clutter, no people, no white-on-white), so what this measures is the global search and the fit:
+camera position and rotation error, focal length, IoU, reprojection, seconds.
 
     MENAGERIE_ROOT=../shared/menagerie MUJOCO_GL=egl HF_HUB_OFFLINE=1 \\
         .venv/bin/python benchmarks/registration_synthetic.py [--episode 6] [--init search|truth]

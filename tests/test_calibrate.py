@@ -136,13 +136,13 @@ def test_silhouette_loss_leaves_out_the_robot_parts_that_never_move(synthetic: d
     region = masks & ~static  # what a moving-foreground region sees of the true twin
     posed = [silhouette.pose(qpos, episode.gripper)]
     model = CameraModel(side)
-    with_static = _SilhouetteLoss(model, posed, [region], 160)
-    without_static = _SilhouetteLoss(model, posed, [region], 160, static_fraction=0.9)
+    scoring_all = _SilhouetteLoss(model, posed, [region], 160)
+    leaving_out_static = _SilhouetteLoss(model, posed, [region], 160, static_fraction=0.9)
     truth, moved = np.zeros(8), np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.03, 0.0, 0.0])  # along the optical axis
     # The convex pieces are not the meshes, and parts that rarely move count: not exactly 0.
-    assert without_static(truth) < 0.2
-    assert with_static(truth) > 2 * without_static(truth)
-    assert without_static(truth) < without_static(moved)
+    assert leaving_out_static(truth) < 0.2
+    assert scoring_all(truth) > 2 * leaving_out_static(truth)
+    assert leaving_out_static(truth) < leaving_out_static(moved)
 
 
 def test_gripper_tracker_recovers_a_shift(synthetic: dict[str, object]) -> None:

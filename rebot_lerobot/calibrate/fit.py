@@ -404,13 +404,19 @@ class _SilhouetteLoss:
     def __call__(self, x: np.ndarray) -> float:
         inter = union = 0.0
         for mask, target in zip(self.masks(x), self.targets, strict=True):
-            overlap, either = np.minimum(mask, target), np.maximum(mask, target)
-            if self.static_fraction is not None and len(mask) > 1:
-                moving = (mask.mean(axis=0) < self.static_fraction).astype(np.float32)
-                overlap, either = overlap * moving, either * moving
-            inter += float(overlap.sum())
-            union += float(either.sum())
+            # Summed over frames first: the (h, w) sums are cheap to mask on this hot path.
+            moving = twin_moves(mask, self.static_fraction)
+            inter += float(np.minimum(mask, target).sum(axis=0)[moving].sum())
+            union += float(np.maximum(mask, target).sum(axis=0)[moving].sum())
         return 1.0 - inter / max(union, 1.0)
+
+
+def twin_moves(masks: np.ndarray, static_fraction: float | None) -> np.ndarray:
+    """``(H, W)`` bool: pixels the twin's masks ``(T, H, W)`` (bool or soft) cover in fewer than
+    ``static_fraction`` of the frames, where moving foreground can see the robot (all True for None)."""
+    if static_fraction is None or len(masks) < 2:
+        return np.ones(masks.shape[1:], dtype=bool)
+    return masks.mean(axis=0) < static_fraction
 
 
 def _steps(model: CameraModel, target: np.ndarray, free: np.ndarray, scale: float = 1.0) -> np.ndarray:
@@ -979,10 +985,7 @@ def _quality(
         _update_region(d, masks, robot_type, config)
         if _refines(config, robot_type):
             d.region = refine_robot_region(d.video, d.region, masks, robot_type, config.refine_band_fraction)
-        seen = ~unobservable_mask(d.video, masks, robot_type)
-        if config.static_fraction is not None:
-            seen &= masks.mean(axis=0) < config.static_fraction
-        observable.append(seen)
+        observable.append(~unobservable_mask(d.video, masks, robot_type) & twin_moves(masks, config.static_fraction))
 
     # Track the gripper with the final camera, fit the tip point's correction (ee_offset_m) with the
     # camera fixed, track again with the corrected point as prior, and measure.
