@@ -67,6 +67,9 @@ class Episode:
         ee_pose: Optional ``[T, 6]`` end-effector pose: xyz (m) + roll, pitch, yaw (rad).
         joint_positions: Optional ``[T, J]`` arm joint positions (rad).
         calibration: Optional camera name to calibration.
+        scene_id: Recording setup, when the dataset says: episodes with the same ``scene_id`` were filmed
+            by static cameras in the same placement (one rig, one session), so registration can fit
+            their cameras jointly (:mod:`rebot_lerobot.sources.scenes`). None = not known.
         warnings: Non-fatal findings, e.g. an empty instruction; filled during validation.
     """
 
@@ -84,6 +87,7 @@ class Episode:
     ee_pose: np.ndarray | None = None
     joint_positions: np.ndarray | None = None
     calibration: dict[str, CameraCalibration] = field(default_factory=dict)
+    scene_id: str | None = None
     warnings: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
@@ -118,6 +122,8 @@ class Episode:
         return array.astype(np.float32)
 
     def _validate(self) -> None:
+        if self.scene_id is not None and (not isinstance(self.scene_id, str) or not self.scene_id.strip()):
+            raise self._error("scene_id", f"must be a non-empty string or None, got {self.scene_id!r}")
         if self.robot_type not in ROBOT_TYPES:
             raise self._error(
                 "robot_type", f"unknown robot type {self.robot_type!r}; known: {', '.join(sorted(ROBOT_TYPES))}"

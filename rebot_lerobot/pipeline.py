@@ -1,6 +1,8 @@
 """The ReBot pipeline for one source episode, and a whole dataset run.
 
-Per source episode (the unit of work, so runs shard by episode across processes or Ray tasks):
+Before the episodes, the selected episodes are grouped by scene and each scene's cameras are registered
+once, jointly (:func:`plan_scenes`; only with ``calibration="auto"``). Then, per source episode (the unit
+of work, so runs shard by episode across processes or Ray tasks):
 
 1. decode the real frames of every camera once;
 2. plan the twin (tracking, grasp, table, placement) and render the robot-only twin once, which
@@ -19,7 +21,7 @@ import hashlib
 import logging
 import time
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -75,6 +77,11 @@ class SynthConfig:
             with ``rebot_lerobot.calibrate``, cached; only confident fits are used), ``"preset"``
             (the episode's calibration, else the robot's preset camera, no registration) or a folder
             of ``camera.json`` files (see :func:`resolve_cameras`).
+        scenes: Which episodes share a scene (one placement of the static cameras), for ``calibration
+            "auto"``: ``"auto"`` (what the dataset records, :mod:`rebot_lerobot.sources.scenes`),
+            ``"none"`` (every episode registered on its own) or a JSON file ``{"scene": [source episode
+            indices]}``. A scene's cameras are fitted once, jointly (:func:`plan_scenes`), and checked on
+            each of its episodes before use.
         allow_guess_cameras: Composite with a camera that is only a generic guess (DROID's exterior
             presets, when registration is not confident). Off by default: the sim robot would not sit
             on the real one, so such episodes are rejected ("uncalibrated camera") and nothing is written.
@@ -105,6 +112,7 @@ class SynthConfig:
     background: str = "inpaint"
     background_cache: str | None = None
     calibration: str | None = "auto"
+    scenes: str = "auto"
     allow_guess_cameras: bool = False
     keep_uncomposited: bool = False
     shadow_strength: float = 0.25
@@ -130,6 +138,14 @@ class SynthConfig:
         ):
             if value not in allowed:
                 raise PipelineError(f"{name} must be one of {allowed}, got {value!r}")
+        if self.scenes not in ("auto", "none"):
+            from rebot_lerobot.errors import SourceError
+            from rebot_lerobot.sources.scenes import read_scene_file
+
+            try:
+                read_scene_file(self.scenes)
+            except SourceError as exc:
+                raise PipelineError(f"scenes must be auto, none or a scene file: {exc}") from exc
 
     @classmethod
     def from_file(cls, path: str | Path, **overrides: object) -> SynthConfig:
@@ -149,7 +165,7 @@ class SynthConfig:
     def run_info(self) -> dict[str, object]:
         """What defines the run's output (resume refuses a staging folder made with other values)."""
         keys = ("source", "objects", "containers", "per_episode", "episodes", "seed", "tracking", "background",
-                "calibration", "allow_guess_cameras")  # fmt: skip
+                "calibration", "scenes", "allow_guess_cameras")  # fmt: skip
         return {k: getattr(self, k) for k in keys}
 
 
@@ -189,11 +205,28 @@ class EpisodeOutcome:
     report: dict[str, object] = field(default_factory=dict)
 
 
+def registration_inits(episode: Episode) -> dict[str, str | CameraCalibration]:
+    """Cameras that ``calibration="auto"`` registers, each with the camera its fit starts from.
+
+    Every camera with a preset or an own calibration, except those the dataset calibrates itself
+    (trusted as they are) and wrist cameras (no preset: they move with the gripper). A calibration the
+    dataset marks ``refine`` (DROID's extrinsics) is the start of a local fit, with no search.
+    """
+    out: dict[str, str | CameraCalibration] = {}
+    for camera in default_cameras(episode):
+        given = episode.calibration.get(camera)
+        if camera not in episode.cameras or (given is not None and not given.extra.get("refine")):
+            continue
+        out[camera] = given if given is not None else "preset"
+    return out
+
+
 def resolve_cameras(
     episode: Episode,
     calibration: str | None,
     cache_dir: Path | None = None,
     registration: RegistrationConfig | None = None,
+    scene_cameras: Mapping[str, CameraCalibration] | None = None,
 ) -> dict[str, CameraCalibration]:
     """Calibrations per camera, scaled to the episode's frame size.
 
@@ -207,6 +240,9 @@ def resolve_cameras(
             ``<dir>/<episode id with / as _>/<camera>/camera.json`` or ``<dir>/<camera>.json``.
         cache_dir: Registration cache for ``"auto"``.
         registration: Registration parameters for ``"auto"`` (default: :class:`RegistrationConfig`'s).
+        scene_cameras: For ``"auto"``: cameras fitted jointly to episodes of this episode's scene
+            (:func:`plan_scenes`). Each is checked on this episode (:func:`rebot_lerobot.calibrate.evaluate`)
+            and used when confident here; otherwise the episode is registered on its own.
 
     A registration that is not confident is never used: the preset, or the dataset's own camera, stays,
     with a warning. Cameras without any calibration (a wrist camera) are left out.
@@ -214,21 +250,27 @@ def resolve_cameras(
     cameras = default_cameras(episode)
     found: dict[str, CameraCalibration] = {}
     if calibration == "auto":
-        from rebot_lerobot.calibrate.fit import register
+        from rebot_lerobot.calibrate.fit import evaluate, register
 
-        for camera in list(cameras):
-            given = episode.calibration.get(camera)
-            if camera not in episode.cameras or (given is not None and not given.extra.get("refine")):
-                continue  # the dataset's own calibration is trusted
-            # Extrinsics the dataset marks as approximate (DROID's) start a local fit, no search.
-            init = given if given is not None else "preset"
+        for camera, init in registration_inits(episode).items():
+            shared = (scene_cameras or {}).get(camera)
+            if shared is not None:
+                frames = episode.cameras[camera]
+                shared = _fit_calibration(shared, frames.height, frames.width)
+                checked = evaluate(episode, shared, camera, config=registration, cache_dir=cache_dir)
+                if checked.confident:
+                    checked.calibration.extra["scene"] = shared.extra.get("scene")
+                    found[camera] = checked.calibration
+                    continue
+                logger.warning("%s/%s: the scene's camera is not confident on this episode (%s); registering "
+                               "the episode alone", episode.episode_id, camera, "; ".join(checked.reasons))  # fmt: skip
             result = register(episode, camera, init, config=registration, cache_dir=cache_dir)
             if result.confident:
                 found[camera] = result.calibration
             else:
                 logger.warning("%s/%s: registration not confident (%s); using the %s camera",
                                episode.episode_id, camera, "; ".join(result.reasons),
-                               "dataset's" if given is not None else "preset")  # fmt: skip
+                               "dataset's" if not isinstance(init, str) else "preset")  # fmt: skip
     elif calibration not in (None, "preset"):
         root = Path(str(calibration))
         safe_id = episode.episode_id.replace("/", "_")
@@ -261,6 +303,93 @@ def _fit_calibration(calibration: CameraCalibration, height: int, width: int) ->
     return (
         calibration if (calibration.width, calibration.height) == (width, height) else calibration.scaled(width, height)
     )
+
+
+MAX_SCENE_EPISODES = 4
+"""Episodes a scene's joint registration is fitted to at most (evenly chosen); the others are checked."""
+
+
+@dataclass
+class ScenePlan:
+    """The scenes of a run, for ``calibration="auto"``.
+
+    Attributes:
+        scene_of: Source episode index -> scene id, for the selected episodes that share a scene with
+            at least one other selected episode.
+        cameras: Scene id -> camera -> the camera fitted jointly to that scene's episodes (confident fits only).
+    """
+
+    scene_of: dict[int, str] = field(default_factory=dict)
+    cameras: dict[str, dict[str, CameraCalibration]] = field(default_factory=dict)
+
+    def cameras_of(self, index: int) -> dict[str, CameraCalibration]:
+        """The joint cameras of the scene of source episode ``index`` (empty when it has none)."""
+        scene = self.scene_of.get(index)
+        return self.cameras.get(scene, {}) if scene is not None else {}
+
+
+def _cache_root(config: SynthConfig) -> Path:
+    return Path(config.background_cache) if config.background_cache else Path(config.out + ".rebot-cache")
+
+
+def plan_scenes(
+    source: EpisodeSource,
+    indices: list[int],
+    config: SynthConfig,
+    registration: RegistrationConfig | None = None,
+    max_episodes: int = MAX_SCENE_EPISODES,
+    progress: bool = False,
+) -> ScenePlan:
+    """Group the selected episodes by scene and register each scene's cameras once, jointly.
+
+    A scene's fit uses up to ``max_episodes`` of its episodes (evenly spread): one camera seen by more
+    robot motion. It is cached like every registration. Episodes then check it before using it
+    (:func:`resolve_cameras`), so a scene whose camera moved between episodes costs time, not quality.
+
+    Args:
+        source: The run's source.
+        indices: Selected source episode indices.
+        config: The run (its ``scenes`` and ``calibration``).
+        registration: Registration parameters (default: :class:`RegistrationConfig`'s).
+        max_episodes: Episodes per joint fit at most.
+        progress: Show a progress bar.
+    """
+    if config.calibration != "auto" or config.scenes == "none":
+        return ScenePlan()
+    from tqdm import tqdm
+
+    from rebot_lerobot.calibrate.fit import register
+    from rebot_lerobot.sources.scenes import read_scene_file
+
+    if config.scenes == "auto":
+        named = {index: source.load(index).scene_id for index in indices}
+    else:
+        given = read_scene_file(config.scenes)
+        named = {index: given.get(index) for index in indices}
+    members: dict[str, list[int]] = {}
+    for index, scene in named.items():
+        if scene is not None:
+            members.setdefault(scene, []).append(index)
+    members = {scene: group for scene, group in members.items() if len(group) > 1}
+    plan = ScenePlan(scene_of={i: scene for scene, group in members.items() for i in group})
+    cache_dir = _cache_root(config) / "calibration"
+    for scene, group in tqdm(members.items(), desc="register scenes", unit="scene", disable=not progress):
+        chosen = [group[round(k)] for k in np.linspace(0, len(group) - 1, min(max_episodes, len(group)))]
+        episodes = [source.load(i) for i in dict.fromkeys(chosen)]
+        for camera, init in registration_inits(episodes[0]).items():
+            try:
+                result = register(episodes, camera, init, config=registration, cache_dir=cache_dir)
+            except RebotError as exc:
+                logger.warning("scene %s/%s: joint registration failed (%s); its episodes register alone",
+                               scene, camera, exc)  # fmt: skip
+                continue
+            if not result.confident:
+                logger.warning("scene %s/%s: joint registration not confident (%s); its episodes register alone",
+                               scene, camera, "; ".join(result.reasons))  # fmt: skip
+                continue
+            result.calibration.extra["scene"] = scene
+            plan.cameras.setdefault(scene, {})[camera] = result.calibration
+    return plan
 
 
 @dataclass
@@ -450,9 +579,12 @@ def synthesize_variant(
 
 def process_episode(
     source: EpisodeSource, index: int, position: int, config: SynthConfig, sink: LeRobotSink,
-    report_dir: Path | None = None,
+    report_dir: Path | None = None, scenes: ScenePlan | None = None,
 ) -> EpisodeOutcome:  # fmt: skip
-    """Run the pipeline for one source episode and write its accepted variants to ``sink``."""
+    """Run the pipeline for one source episode and write its accepted variants to ``sink``.
+
+    ``scenes`` (:func:`plan_scenes`) gives the cameras fitted to this episode's scene, if any.
+    """
     started = time.perf_counter()
     episode = source.load(index)
     outcome = EpisodeOutcome(episode.episode_id, index)
@@ -460,8 +592,9 @@ def process_episode(
     if all(sink.is_done(position * config.per_episode + v.index) for v in variants):
         outcome.skipped = "already written"
         return outcome
-    cache_root = Path(config.background_cache) if config.background_cache else Path(config.out + ".rebot-cache")
-    cameras = resolve_cameras(episode, config.calibration, cache_root / "calibration")
+    cache_root = _cache_root(config)
+    scene_cameras = scenes.cameras_of(index) if scenes is not None else None
+    cameras = resolve_cameras(episode, config.calibration, cache_root / "calibration", scene_cameras=scene_cameras)
     guessed = [name for name, camera in cameras.items() if is_guess(camera)]
     plan, reason = None, None
     if guessed and not config.allow_guess_cameras:
@@ -560,10 +693,11 @@ _WORKER: dict[str, object] = {}
 """Per worker process: the source and the sink, opened once by :func:`_init_worker`."""
 
 
-def _init_worker(config: SynthConfig, report_dir: str | None) -> None:
+def _init_worker(config: SynthConfig, report_dir: str | None, scenes: ScenePlan) -> None:
     from rebot_lerobot.sources.auto import open_source
 
     _WORKER["config"] = config
+    _WORKER["scenes"] = scenes
     _WORKER["source"] = open_source(config.source, preset=config.preset)
     _WORKER["sink"] = LeRobotSink(config.out, repo_id=config.repo_id, mode="resume", run_info=config.run_info(),
                                   video=VideoSettings(config.vcodec, config.crf))  # fmt: skip
@@ -580,6 +714,7 @@ def _worker(job: tuple[int, int]) -> EpisodeOutcome:
         _WORKER["config"],
         _WORKER["sink"],
         _WORKER["report"],  # type: ignore[arg-type]
+        _WORKER["scenes"],  # type: ignore[arg-type]
     )
 
 
@@ -609,6 +744,7 @@ def run(
     report_dir = Path(config.report) if config.report else None
     if report_dir is not None:
         report_dir.mkdir(parents=True, exist_ok=True)
+    scenes = plan_scenes(source, indices, config, progress=progress)
     jobs = list(enumerate(indices))
     bar = tqdm(total=len(jobs), desc="synthesize", unit="ep", disable=not progress)
 
@@ -628,7 +764,7 @@ def run(
 
     if config.workers == 1:
         for position, index in jobs:
-            account(process_episode(source, index, position, config, sink, report_dir))
+            account(process_episode(source, index, position, config, sink, report_dir, scenes))
     else:
         import multiprocessing
 
@@ -636,7 +772,7 @@ def run(
         context = multiprocessing.get_context("spawn")
         report = str(report_dir) if report_dir else None
         # One episode per task, so the pool balances long and short episodes.
-        with context.Pool(config.workers, initializer=_init_worker, initargs=(config, report)) as pool:
+        with context.Pool(config.workers, initializer=_init_worker, initargs=(config, report, scenes)) as pool:
             for outcome in pool.imap_unordered(_worker, jobs):
                 account(outcome)
     bar.close()
@@ -653,4 +789,4 @@ def run(
     return summary
 
 
-__all__ = ["PipelineError", "RunSummary", "SynthConfig", "Variant", "run", "variants_for"]
+__all__ = ["PipelineError", "RunSummary", "ScenePlan", "SynthConfig", "Variant", "plan_scenes", "run", "variants_for"]

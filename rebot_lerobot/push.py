@@ -54,6 +54,11 @@ def build_parser() -> argparse.ArgumentParser:
         "(the robot's preset camera, no registration) or a folder of camera.json from rebot_lerobot.calibrate",
     )
     parser.add_argument(
+        "--scenes",
+        help="which episodes share a scene, fitted once jointly with --calibration auto: 'auto' (default: what "
+        "the dataset records), 'none', or a JSON file {\"scene\": [episode indices]}",
+    )
+    parser.add_argument(
         "--allow-guess-cameras",
         action="store_true",
         default=None,
@@ -91,6 +96,7 @@ def config_from_args(args: argparse.Namespace) -> SynthConfig:
         "report": args.report,
         "tracking": args.tracking,
         "calibration": args.calibration,
+        "scenes": args.scenes,
         "allow_guess_cameras": args.allow_guess_cameras,
         "background": args.background,
         "keep_uncomposited": args.keep_uncomposited,

@@ -28,6 +28,8 @@ from rebot_lerobot.twin.camera import camera_preset
 
 SAMPLE_OBJECT = "red_cube"
 SAMPLE_IMAGE_SIZE = (320, 240)
+SAMPLE_SCENE = "rebot_sample/simplerenv_bridge"
+"""Every sample episode is filmed by the same camera: one scene."""
 
 
 def sample_episode(index: int, seed: int = 0) -> Episode:
@@ -49,6 +51,7 @@ def sample_episode(index: int, seed: int = 0) -> Episode:
         instruction="put the red cube on the table",
         provenance=Provenance("rebot_lerobot.sample", index, "synthetic", {"pick_xy_m": pick, "place_xy_m": place}),
         calibration={"image_0": camera},
+        scene_id=SAMPLE_SCENE,
         warnings=[],
     )
 

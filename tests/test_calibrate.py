@@ -21,6 +21,7 @@ from rebot_lerobot.calibrate import (
     RegionConfig,
     RegistrationConfig,
     RobotSilhouette,
+    evaluate,
     fit_camera_to_tip,
     rasterize,
     register,
@@ -67,10 +68,15 @@ def synthetic() -> dict[str, object]:
         pytest.skip(f"robot model not available: {exc}")
 
 
-def make_synthetic() -> dict[str, object]:
-    """What :func:`synthetic` holds (a plain function so benchmarks and debugging can call it)."""
-    recorded = scripted_pick_place()
-    truth = _perturbed(camera_preset("simplerenv_bridge").scaled(WIDTH, HEIGHT))
+def make_synthetic(recorded: Episode | None = None, truth: CameraCalibration | None = None) -> dict[str, object]:
+    """What :func:`synthetic` holds (a plain function so benchmarks and other tests can call it).
+
+    Args:
+        recorded: The episode whose states pose the twin (default: the scripted pick-and-place).
+        truth: The camera that films it (default: the preset turned, moved and zoomed by :func:`_perturbed`).
+    """
+    recorded = recorded if recorded is not None else scripted_pick_place()
+    truth = truth if truth is not None else _perturbed(camera_preset("simplerenv_bridge").scaled(WIDTH, HEIGHT))
     scene = Scene(SceneConfig("widowx_250s", table_height_m=-10.0))
     qpos = track_states(scene, recorded).qpos
     silhouette = RobotSilhouette(scene)
@@ -223,6 +229,27 @@ def test_registration_recovers_known_camera_and_time_offset(synthetic: dict[str,
     again = register(episode, "image_0", init="simplerenv_bridge", config=FAST, cache_dir=tmp_path / "cache")
     assert again.cached and again.silhouette_iou == pytest.approx(result.silhouette_iou, abs=1e-4)
     np.testing.assert_allclose(again.calibration.T_world_from_camera, found.T_world_from_camera)
+
+
+def test_evaluate_scores_a_given_camera_without_moving_it(synthetic: dict[str, object], tmp_path: Path) -> None:
+    episode: Episode = synthetic["episode"]
+    truth: CameraCalibration = synthetic["truth"]
+    timed = CameraCalibration(WIDTH, HEIGHT, truth.K, truth.T_world_from_camera, {"time_offset_frames": TRUE_SHIFT})
+    right = evaluate(episode, timed, "image_0", config=FAST, cache_dir=tmp_path)
+    np.testing.assert_allclose(right.calibration.T_world_from_camera, truth.T_world_from_camera)
+    np.testing.assert_allclose(right.calibration.K, truth.K)
+    assert right.calibration.extra["method"] == "evaluate" and right.calibration.extra["time_offset_frames"] == 1.0
+    assert right.confident and right.silhouette_iou > 0.9 and right.reprojection_px_median < 2.0
+    assert evaluate(episode, timed, "image_0", config=FAST, cache_dir=tmp_path).cached
+
+    # 2 cm and 1 degree away, the same evidence says no.
+    model = CameraModel(timed)
+    moved = model.calibration(np.array([0.0, 0.017, 0.0, 0.012, -0.012, 0.012, 0.0, 0.0]))
+    moved.extra["time_offset_frames"] = TRUE_SHIFT
+    wrong = evaluate(episode, moved, "image_0", config=FAST)
+    assert not wrong.confident and wrong.silhouette_iou < right.silhouette_iou - 0.1, wrong.silhouette_iou
+    with pytest.raises(CalibrationError, match="scale it first"):
+        evaluate(episode, truth.scaled(160, 120), "image_0", config=FAST)
 
 
 def test_mismatched_motion_is_flagged_and_cli_exits_non_zero(synthetic: dict[str, object], tmp_path: Path) -> None:

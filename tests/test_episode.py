@@ -99,6 +99,14 @@ def test_calibration_for_unknown_camera_is_rejected() -> None:
         make_episode(calibration={"wrist": camera})
 
 
+def test_scene_id_is_a_name_or_none() -> None:
+    assert make_episode().scene_id is None
+    assert make_episode(scene_id="kitchen/2023-03-17_15-31-07").scene_id == "kitchen/2023-03-17_15-31-07"
+    for bad in ("", "  ", 3):
+        with pytest.raises(EpisodeError, match=r"test/episode_7.*scene_id"):
+            make_episode(scene_id=bad)
+
+
 def test_no_frames_is_rejected() -> None:
     with pytest.raises(EpisodeError):
         make_episode(length=0, cameras={"image_0": ArrayFrames(np.zeros((0, 4, 4, 3), np.uint8))})

@@ -12,10 +12,13 @@ import pytest
 from lerobot.datasets import LeRobotDataset
 
 from rebot_lerobot.pipeline import (
+    PipelineError,
+    ScenePlan,
     SynthConfig,
     Variant,
     background_hints,
     masks_at_video_times,
+    plan_scenes,
     render_robot_twin,
     resolve_cameras,
     run,
@@ -24,9 +27,9 @@ from rebot_lerobot.pipeline import (
 )
 from rebot_lerobot.push import main as push_main
 from rebot_lerobot.sample import write_sample_dataset
-from rebot_lerobot.sinks.lerobot import is_lerobot_dataset, read_provenance, staging_dir_for
+from rebot_lerobot.sinks.lerobot import LeRobotSink, VideoSettings, is_lerobot_dataset, read_provenance, staging_dir_for
 from rebot_lerobot.sources.lerobot import LeRobotSource
-from rebot_lerobot.twin.camera import CameraCalibration
+from rebot_lerobot.twin.camera import CameraCalibration, camera_preset
 
 pytestmark = [pytest.mark.robot_models, pytest.mark.slow]
 
@@ -258,3 +261,55 @@ def _moved(camera: CameraCalibration, metres: float) -> CameraCalibration:
     T = camera.T_world_from_camera.copy()
     T[:3, 3] += metres * np.array([0.6, -0.64, 0.48])
     return CameraCalibration(camera.width, camera.height, camera.K.copy(), T)
+
+
+def _position_error_m(camera: CameraCalibration, truth: CameraCalibration) -> float:
+    return float(np.linalg.norm(camera.T_world_from_camera[:3, 3] - truth.T_world_from_camera[:3, 3]))
+
+
+def test_a_scene_is_registered_once_and_checked_on_every_episode(tmp_path: Path) -> None:
+    """Episodes the dataset puts in one scene share one joint fit; one whose camera moved is registered alone."""
+    from rebot_lerobot.replay.scripted import scripted_pick_place
+    from tests.test_calibrate import FAST, HEIGHT, WIDTH, make_synthetic
+
+    first = make_synthetic()
+    truth = first["truth"]
+    second = make_synthetic(scripted_pick_place(pick_xy_m=(0.27, 0.05), place_xy_m=(0.33, -0.1)), truth)
+    # Filmed from the unperturbed preset: 2 cm and 1.5 degrees from the others' camera.
+    preset = camera_preset("simplerenv_bridge").scaled(WIDTH, HEIGHT)
+    moved = make_synthetic(scripted_pick_place(pick_xy_m=(0.31, -0.03), place_xy_m=(0.26, -0.12)), preset)
+    sink = LeRobotSink(tmp_path / "source", video=VideoSettings(vcodec="h264", crf=18))
+    for order, (data, name) in enumerate(((first, "a"), (moved, "moved"), (second, "b"))):
+        episode = dataclasses.replace(data["episode"], episode_id=f"rig/{name}", scene_id="rig")
+        sink.write(episode, order)
+    sink.finalize()
+    source = LeRobotSource(tmp_path / "source")
+    assert [source.load(i).scene_id for i in range(3)] == ["rig"] * 3  # written by the sink, read back
+
+    run_config = config(tmp_path / "source", tmp_path / "out")
+    plan = plan_scenes(source, [0, 1, 2], run_config, registration=FAST, max_episodes=2)
+    assert plan.scene_of == {0: "rig", 1: "rig", 2: "rig"}
+    joint = plan.cameras["rig"]["image_0"]
+    # Fitted to the first and the last episode (evenly spread), five loss frames each, one frame late.
+    assert joint.extra["episodes"] == ["source/episode_0", "source/episode_2"] and joint.extra["scene"] == "rig"
+    assert joint.extra["time_offset_frames"] == 1.0
+    assert _position_error_m(joint, truth) < 0.01
+
+    cache = tmp_path / "out.rebot-cache" / "calibration"
+    shared = resolve_cameras(source.load(0), "auto", cache, FAST, plan.cameras_of(0))["image_0"]
+    assert shared.extra["method"] == "evaluate" and shared.extra["scene"] == "rig"
+    np.testing.assert_allclose(shared.T_world_from_camera, joint.T_world_from_camera)
+    # The scene's camera is not confident on the episode filmed from elsewhere: it is registered alone.
+    alone = resolve_cameras(source.load(1), "auto", cache, FAST, plan.cameras_of(1))["image_0"]
+    assert "scene" not in alone.extra and alone.extra["method"] != "evaluate" and alone.extra["confident"]
+    assert _position_error_m(alone, preset) < 0.01 < _position_error_m(alone, truth)
+
+    # A user's scene file names the scenes instead; "none" registers every episode alone.
+    scene_file = tmp_path / "scenes.json"
+    scene_file.write_text(json.dumps({"monday": [0, 2], "tuesday": [1]}))
+    by_file = plan_scenes(source, [0, 1, 2], dataclasses.replace(run_config, scenes=str(scene_file)), FAST, 2)
+    assert by_file.scene_of == {0: "monday", 2: "monday"} and by_file.cameras_of(1) == {}
+    np.testing.assert_allclose(by_file.cameras["monday"]["image_0"].T_world_from_camera, joint.T_world_from_camera)
+    assert plan_scenes(source, [0, 1, 2], dataclasses.replace(run_config, scenes="none"), FAST) == ScenePlan()
+    with pytest.raises(PipelineError, match=r"scene file .* not found"):
+        config(tmp_path / "source", tmp_path / "out", scenes=str(tmp_path / "missing.json"))

@@ -62,6 +62,7 @@ def test_bridge_train_episodes(bridge_dir: Path, bridge_episodes: list) -> None:
         assert episode.provenance.source_format == "rlds" and episode.provenance.episode_index == index
         assert episode.provenance.extra["split"] == "train"
         assert str(episode.provenance.extra["file_path"]).endswith("out.npy")
+        assert episode.scene_id is None  # Bridge V1 paths (<scene>/<task>/val/out.npy) name no session
     first = bridge_episodes[0].cameras["image_0"]
     assert (first.height, first.width) == (64, 64)
     assert first[0].shape == (64, 64, 3) and first[9].dtype == np.uint8
@@ -265,8 +266,9 @@ def _droid_episode(rng: np.random.Generator, steps: int, index: int) -> dict:
         "action": rng.normal(size=(steps, 7)),
         # Episode 1 has its instruction only in the second annotation, as some DROID episodes do.
         "instructions": ["", f"task {index}", ""] if index == 1 else [f"task {index}", "other", ""],
-        # Camera pose in the base frame, [x, y, z, roll, pitch, yaw]; episode 2's is unknown (zeros).
-        "extrinsics": np.zeros(6) if index == 2 else np.array([0.1 * index, 0.5, 0.4, -2.0, 0.1, -0.5]),
+        # Camera pose in the base frame, [x, y, z, roll, pitch, yaw]; episode 2's is unknown (zeros);
+        # episode 4 was filmed from episode 3's placement.
+        "extrinsics": np.zeros(6) if index == 2 else np.array([0.1 * min(index, 3), 0.5, 0.4, -2.0, 0.1, -0.5]),
     }
 
 
@@ -381,6 +383,10 @@ def test_droid_roundtrip(tmp_path: Path, packed: bool) -> None:
             assert camera.K[0, 0] == pytest.approx(523.0 * DROID_SIZE[1] / 1280)
             assert camera.extra["refine"] is True
             assert camera.extra["origin"] == "episode_metadata/extrinsics_exterior_cam_1"
+    # Identical recorded extrinsics are one scene; DROID's file paths hold no session folder.
+    scenes = [e.scene_id for e in episodes]
+    assert scenes[2] is None and scenes[3] == scenes[4] is not None
+    assert len({scenes[0], scenes[1], scenes[3]}) == 3
     # Episode 3 is the first record of the second shard.
     assert episodes[3].provenance.extra["shard"] == "droid-train.tfrecord-00001-of-00002"
     assert episodes[3].provenance.extra["record"] == 0

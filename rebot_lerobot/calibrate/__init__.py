@@ -1,6 +1,7 @@
 """Twin-to-video registration: camera pose and focal, end-effector and time offsets, from video + states.
 
 ``register(episode, camera)`` fits the camera of one episode (or of several episodes of one scene),
+``evaluate(episode, calibration)`` gives the same quality figures for a camera without fitting it,
 ``python -m rebot_lerobot.calibrate`` does it from the command line and writes ``camera.json`` plus an
 overlay for a person to judge. See :mod:`rebot_lerobot.calibrate.fit` for the pipeline and
 :mod:`rebot_lerobot.calibrate.track` for how the real robot region is segmented.
@@ -11,6 +12,7 @@ from rebot_lerobot.calibrate.fit import (
     Registration,
     RegistrationCache,
     RegistrationConfig,
+    evaluate,
     global_search,
     register,
     resolve_init,
@@ -45,6 +47,7 @@ __all__ = [
     "RobotAppearance",
     "RobotSilhouette",
     "TrackerConfig",
+    "evaluate",
     "fit_camera_to_tip",
     "global_search",
     "nelder_mead",

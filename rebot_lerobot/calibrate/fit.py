@@ -108,7 +108,7 @@ REFINE_ROBOTS = ("widowx_250s",)
 """Robots whose real region is refined by colour by default (see ``RegistrationConfig.refine_region``).
 On the shared DROID episodes it made IoU worse: ep0 exterior_1 0.36 -> 0.19, ep5 exterior_2 0.70 -> 0.45."""
 
-CACHE_VERSION = 3
+CACHE_VERSION = 4
 """Bumped when results change in ways the parameters do not capture."""
 
 KNOWN_INTRINSICS_ROBOTS = ("franka_panda_robotiq_2f85",)
@@ -137,6 +137,10 @@ class RegistrationConfig:
         fit_aspect: Fit fy/fx as well (when the focal is fitted); None = only when the initial camera
             came from a global search.
         time_offsets: Video-to-state offsets tried (frames); empty = assume 0.
+        offset_candidates: The best this many offsets (scored with the camera fitted at offset 0) are
+            each fitted briefly at the coarsest level to choose one by: the camera fitted at 0 absorbs
+            part of a real offset (the synthetic test video, one frame late, scored 0 best when fitted jointly
+            over two episodes with 5 loss frames each).
         tip_offset_sigma_m: Prior sigma of the tip point's correction (the ``ee_offset_m``).
         search_focal_factors: Focal factors tried by the global search around its focal guess (when the
             focal is fitted).
@@ -171,6 +175,7 @@ class RegistrationConfig:
     fit_focal: bool | None = None
     fit_aspect: bool | None = None
     time_offsets: tuple[float, ...] = (-2.0, -1.5, -1.0, -0.5, 0.0, 0.5, 1.0, 1.5, 2.0)
+    offset_candidates: int = 3
     tip_offset_sigma_m: float = 0.01
     search_focal_factors: tuple[float, ...] = (0.85, 1.15)
     min_iou: float = 0.75
@@ -708,6 +713,65 @@ def default_static_camera(episode: Episode) -> str | None:
     return next((c for c in episode.cameras if not c.startswith("wrist")), None)
 
 
+def _checked(episodes: Episode | Sequence[Episode], camera: str | None) -> tuple[list[Episode], str]:
+    """The episodes as a list and the camera key, after the checks every registration needs."""
+    episodes = [episodes] if isinstance(episodes, Episode) else list(episodes)
+    if not episodes:
+        raise CalibrationError("no episodes to register")
+    robot_types = {e.robot_type for e in episodes}
+    if len(robot_types) != 1:
+        raise CalibrationError(f"episodes of one scene must share a robot type, got {sorted(robot_types)}")
+    camera = camera or default_static_camera(episodes[0])
+    if camera is None:
+        raise CalibrationError(f"episode {episodes[0].episode_id!r} has only wrist cameras")
+    if camera.startswith("wrist"):
+        raise CalibrationError(f"camera {camera!r} moves with the gripper: registration needs a static camera")
+    for episode in episodes:
+        if camera not in episode.cameras:
+            raise CalibrationError(
+                f"episode {episode.episode_id!r} has no camera {camera!r}; it has {', '.join(episode.cameras)}"
+            )
+    sizes = {(e.cameras[camera].width, e.cameras[camera].height) for e in episodes}
+    if len(sizes) > 1:
+        raise CalibrationError(f"episodes of one scene must share the frame size, got {sorted(sizes)}")
+    return episodes, camera
+
+
+def _cached_run(
+    episodes: list[Episode],
+    camera: str,
+    init_label: object,
+    config: RegistrationConfig,
+    cache_dir: str | Path | None,
+    log: bool,
+    work: Callable[[_Twin, Callable[[str], None]], Registration],
+) -> Registration:
+    """``work(twin, say)`` timed, answered from / written to the cache in ``cache_dir`` when given."""
+    start_time = time.time()
+    cache = RegistrationCache(cache_dir) if cache_dir is not None else None
+    key = None
+    if cache is not None:
+        key = cache.key([_fingerprint(e, camera) for e in episodes], camera, init_label, config)
+        hit = cache.read(key)
+        if hit is not None:
+            return hit
+
+    def say(message: str) -> None:
+        if log:
+            print(f"[calibrate {time.time() - start_time:6.1f}s] {message}", flush=True)
+
+    twin = _Twin(episodes[0].robot_type)
+    try:
+        result = work(twin, say)
+    finally:
+        twin.close()
+    result.seconds = time.time() - start_time
+    result.calibration.extra["seconds"] = round(result.seconds, 1)
+    if cache is not None and key is not None:
+        cache.write(key, result)
+    return result
+
+
 def register(
     episodes: Episode | Sequence[Episode],
     camera: str | None = None,
@@ -732,54 +796,76 @@ def register(
     Raises:
         CalibrationError: No such camera, mixed robot types or frame sizes, no robot motion to fit.
     """
-    start_time = time.time()
     config = config or RegistrationConfig()
-    episodes = [episodes] if isinstance(episodes, Episode) else list(episodes)
-    if not episodes:
-        raise CalibrationError("no episodes to register")
-    robot_types = {e.robot_type for e in episodes}
-    if len(robot_types) != 1:
-        raise CalibrationError(f"episodes of one scene must share a robot type, got {sorted(robot_types)}")
-    robot_type = episodes[0].robot_type
-    camera = camera or default_static_camera(episodes[0])
-    if camera is None:
-        raise CalibrationError(f"episode {episodes[0].episode_id!r} has only wrist cameras")
-    if camera.startswith("wrist"):
-        raise CalibrationError(f"camera {camera!r} moves with the gripper: registration needs a static camera")
+    episodes, camera = _checked(episodes, camera)
+    width, height = episodes[0].cameras[camera].width, episodes[0].cameras[camera].height
+    resolve_init(init, episodes[0].robot_type, width, height)  # fail early on a bad --init, before any work
+    init_label = init.to_json() if isinstance(init, CameraCalibration) else init
+    return _cached_run(
+        episodes, camera, init_label, config, cache_dir, log,
+        lambda twin, say: _register(episodes, camera, init, config, twin, say),
+    )  # fmt: skip
+
+
+def evaluate(
+    episodes: Episode | Sequence[Episode],
+    calibration: CameraCalibration,
+    camera: str | None = None,
+    config: RegistrationConfig | None = None,
+    cache_dir: str | Path | None = None,
+    log: bool = False,
+) -> Registration:
+    """The quality figures of a given camera on episodes, without fitting the camera.
+
+    The same evidence, figures and ``confident`` rule as :func:`register`'s, so a camera fitted to other
+    episodes of one scene can be checked on each episode before it is used there. The camera's
+    ``time_offset_frames`` is kept; the tip point's correction (``ee_offset_m``) is fitted again with the
+    camera fixed, as the last step of :func:`register` does.
+
+    Args:
+        episodes: One episode, or several filmed by this camera.
+        calibration: The camera, at the episodes' frame size.
+        camera: Camera key (default: the first non-wrist camera).
+        config: Parameters (its evidence and thresholds; nothing is fitted).
+        cache_dir: Cache folder; None = no cache.
+        log: Print progress.
+
+    Raises:
+        CalibrationError: As :func:`register`, or the camera's frame size is not the episodes'.
+    """
+    config = config or RegistrationConfig()
+    episodes, camera = _checked(episodes, camera)
+    size = (episodes[0].cameras[camera].width, episodes[0].cameras[camera].height)
+    if (calibration.width, calibration.height) != size:
+        raise CalibrationError(
+            f"camera {camera!r} of episode {episodes[0].episode_id!r} is {size[0]}x{size[1]}, the calibration "
+            f"{calibration.width}x{calibration.height}: scale it first (CameraCalibration.scaled)"
+        )
+
+    def work(twin: _Twin, say: Callable[[str], None]) -> Registration:
+        data = _episode_data(episodes, camera, config, twin, say)
+        shift = float(calibration.extra.get("time_offset_frames", 0.0) or 0.0)
+        return _quality(
+            data, camera, twin, CameraModel(calibration), np.zeros(NUM_PARAMS), shift, calibration, "given",
+            ["evaluate"], config, say,
+        )  # fmt: skip
+
+    return _cached_run(episodes, camera, {"evaluate": calibration.to_json()}, config, cache_dir, log, work)
+
+
+def _episode_data(
+    episodes: list[Episode], camera: str, config: RegistrationConfig, twin: _Twin, say: Callable[[str], None]
+) -> list[_EpisodeData]:
+    """Video, real robot region and tracked joints of every episode."""
+    data = []
     for episode in episodes:
-        if camera not in episode.cameras:
-            raise CalibrationError(
-                f"episode {episode.episode_id!r} has no camera {camera!r}; it has {', '.join(episode.cameras)}"
-            )
-    sizes = {(e.cameras[camera].width, e.cameras[camera].height) for e in episodes}
-    if len(sizes) > 1:
-        raise CalibrationError(f"episodes of one scene must share the frame size, got {sorted(sizes)}")
-    width, height = next(iter(sizes))
-    resolve_init(init, robot_type, width, height)  # fail early on a bad --init, before any work
-
-    cache = RegistrationCache(cache_dir) if cache_dir is not None else None
-    key = None
-    if cache is not None:
-        init_label = init.to_json() if isinstance(init, CameraCalibration) else init
-        key = cache.key([_fingerprint(e, camera) for e in episodes], camera, init_label, config)
-        hit = cache.read(key)
-        if hit is not None:
-            return hit
-
-    def say(message: str) -> None:
-        if log:
-            print(f"[calibrate {time.time() - start_time:6.1f}s] {message}", flush=True)
-
-    twin = _Twin(robot_type)
-    try:
-        result = _register(episodes, camera, init, config, twin, say)
-    finally:
-        twin.close()
-    result.seconds = time.time() - start_time
-    result.calibration.extra["seconds"] = round(result.seconds, 1)
-    if cache is not None and key is not None:
-        cache.write(key, result)
-    return result
+        frames, video = _read_video(episode, camera, config.max_frames)
+        region = segment_robot_region(video, twin.robot_type, config.region)
+        qpos = track_states(twin.scene, episode).qpos
+        gripper = episode.gripper.astype(np.float64)
+        data.append(_EpisodeData(episode.episode_id, frames, video, region, region, qpos, gripper))
+        say(f"{episode.episode_id}: {len(frames)} frames, robot region {region.mean():.3f} of the image")
+    return data
 
 
 def _register(
@@ -791,14 +877,7 @@ def _register(
     say: Callable[[str], None],
 ) -> Registration:
     robot_type = twin.robot_type
-    data: list[_EpisodeData] = []
-    for episode in episodes:
-        frames, video = _read_video(episode, camera, config.max_frames)
-        region = segment_robot_region(video, robot_type, config.region)
-        qpos = track_states(twin.scene, episode).qpos
-        gripper = episode.gripper.astype(np.float64)
-        data.append(_EpisodeData(episode.episode_id, frames, video, region, region, qpos, gripper))
-        say(f"{episode.episode_id}: {len(frames)} frames, robot region {region.mean():.3f} of the image")
+    data = _episode_data(episodes, camera, config, twin, say)
     H, W = data[0].video.shape[1:3]
     with_robot = [np.flatnonzero(d.region_raw.reshape(len(d.region_raw), -1).mean(axis=1) > 5e-4) for d in data]
     if sum(len(w) for w in with_robot) < 3:
@@ -904,8 +983,17 @@ def _register(
         say(f"level {config.levels[level]}px, offset {shift:+.2f}: IoU {1 - value:.3f}")
         if level == 0 and config.time_offsets:
             scores = offset_scores(min(1, len(config.levels) - 1), config.time_offsets)
-            shift = min(scores, key=lambda s: (round(scores[s], 4), abs(s)))
             say("time offsets: " + ", ".join(f"{s:+.1f}:{1 - v:.3f}" for s, v in scores.items()))
+            # The camera just fitted at offset 0 absorbs part of a real offset (with few loss frames it
+            # can score best at 0): the best few offsets each get a short fit of their own to choose by.
+            # The finer levels start from the camera fitted at 0, as with a single candidate.
+            ranked = sorted(scores, key=lambda s: (round(scores[s], 4), abs(s)))[: config.offset_candidates]
+            if len(ranked) > 1:
+                fitted = {o: _refine(level_loss(0, o, regions), x, free, _steps(model, centre, free), evals // 2)[1]
+                          for o in ranked}  # fmt: skip
+                say("refitted offsets: " + ", ".join(f"{s:+.1f}:{1 - v:.3f}" for s, v in fitted.items()))
+                scores = fitted
+            shift = min(scores, key=lambda s: (round(scores[s], 4), abs(s)))
     if config.time_offsets and config.subframe_step > 0:
         # Sub-frame: the neighbours of the chosen offset at the finest level.
         last = len(config.levels) - 1

@@ -374,6 +374,7 @@ class LeRobotSink:
                 "source_extra": dict(episode.provenance.extra),
                 "warnings": list(episode.warnings),
                 "calibration": {name: c.to_json() for name, c in episode.calibration.items()},
+                "scene_id": episode.scene_id,
                 **dict(metadata or {}),
             }
             _write_json_atomic(shard / SHARD_MARKER, record)

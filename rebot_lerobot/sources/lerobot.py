@@ -19,6 +19,7 @@ from rebot_lerobot.episode import ROBOT_TYPES, Episode, Provenance
 from rebot_lerobot.errors import EpisodeError, SourceError
 from rebot_lerobot.frames import CallableFrames, Frames
 from rebot_lerobot.sources.base import EpisodeSource
+from rebot_lerobot.sources.scenes import scene_from_extrinsics
 from rebot_lerobot.twin.camera import CameraCalibration, droid_camera
 
 ROBOT_TYPE_ALIASES: dict[str, str] = {
@@ -235,6 +236,7 @@ class LeRobotSource(EpisodeSource):
         names = self.meta.features
         record_extra = self._records.get(index, {})
         calibration = self._dataset_extrinsics(cameras, start, episode_id)
+        scene_id = record_extra.get("scene_id") or scene_from_extrinsics(calibration)
         calibration.update(  # what this project wrote beats the dataset's raw extrinsics
             {
                 name: CameraCalibration.from_json(data)
@@ -259,6 +261,7 @@ class LeRobotSource(EpisodeSource):
                 self._column(keys.joint_positions, start, stop, episode_id) if keys.joint_positions else None
             ),
             calibration=calibration,
+            scene_id=scene_id,
         )
 
     def _dataset_extrinsics(

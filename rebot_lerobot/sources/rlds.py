@@ -28,6 +28,7 @@ from rebot_lerobot.episode import ROBOT_TYPES, Episode, Provenance
 from rebot_lerobot.errors import EpisodeError, SourceError
 from rebot_lerobot.frames import EncodedImageFrames
 from rebot_lerobot.sources.base import EpisodeSource
+from rebot_lerobot.sources.scenes import scene_from_extrinsics, session_from_path
 from rebot_lerobot.sources.tfrecord import FeatureValue, TFRecordReader, parse_example
 from rebot_lerobot.twin.camera import CameraCalibration, droid_camera
 
@@ -730,6 +731,7 @@ class _EpisodeBuilder:
         if preset.file_path_key and preset.file_path_key in self.example:
             paths = self._byte_list(preset.file_path_key, None)
             file_path = self._text(preset.file_path_key, paths[0]) if paths else None
+        calibration = self._calibration(cameras)
         episode = Episode(
             episode_id=self.episode_id,
             cameras=dict(cameras),
@@ -749,7 +751,8 @@ class _EpisodeBuilder:
             state_names=preset.state_names,
             ee_pose=None if preset.ee_pose is None else self._concat([preset.ee_pose], steps),
             joint_positions=None if preset.joint_positions is None else self._concat([preset.joint_positions], steps),
-            calibration=self._calibration(cameras),
+            calibration=calibration,
+            scene_id=session_from_path(file_path) or scene_from_extrinsics(calibration),
         )
         episode.warnings.extend(f"episode {self.episode_id!r}: {note}" for note in notes)
         return episode
