@@ -278,6 +278,18 @@ def test_mismatched_motion_is_flagged_and_cli_exits_non_zero(synthetic: dict[str
     np.testing.assert_allclose(saved.K, camera_preset("simplerenv_bridge").scaled(saved.width, saved.height).K)
     assert (out / "overlay.png").stat().st_size > 1000
 
+    # --evaluate scores a given camera (here at twice the frame size: it is scaled) without moving it.
+    given = tmp_path / "given.json"
+    _perturbed(camera_preset("simplerenv_bridge").scaled(2 * saved.width, 2 * saved.height)).save(given)
+    checked_out = tmp_path / "checked"
+    code = calibrate_main([*args[:-4], str(checked_out), "--quiet", "--evaluate", str(given)])
+    assert code == 2
+    checked = CameraCalibration.load(checked_out / "camera.json")
+    assert checked.extra["method"] == "evaluate" and checked.extra["confident"] is False
+    expected = CameraCalibration.load(given).scaled(saved.width, saved.height)
+    np.testing.assert_allclose(checked.T_world_from_camera, expected.T_world_from_camera)
+    np.testing.assert_allclose(checked.K, expected.K)
+
 
 def test_errors_name_the_problem(synthetic: dict[str, object]) -> None:
     episode: Episode = synthetic["episode"]

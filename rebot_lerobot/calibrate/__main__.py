@@ -1,7 +1,8 @@
 """``python -m rebot_lerobot.calibrate DATASET --episode N [--camera KEY] [--init auto|preset|search|NAME] --out DIR``.
 
 Registers the twin to one camera of one episode (or, with several ``--episode`` values and
-``--shared-scene``, of episodes that share a scene), writes ``camera.json`` and ``overlay.png`` (the
+``--shared-scene``, of episodes that share a scene; or, with ``--evaluate camera.json``, only scores
+that camera on the episodes, as the pipeline checks a scene's camera), writes ``camera.json`` and ``overlay.png`` (the
 twin's silhouette outline in green on a few real frames, the real robot region's outline in yellow,
 the tracked gripper tip as a red dot and the fitted tip point as a cyan cross), optionally
 ``overlay.mp4``, and prints the quality figures. Exit code 0 when the fit is confident, 2 when it is not,
@@ -22,6 +23,7 @@ from rebot_lerobot.calibrate.fit import (
     Registration,
     RegistrationConfig,
     default_static_camera,
+    evaluate,
     register,
     twin_masks_for,
 )
@@ -129,6 +131,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", type=Path, required=True, help="output folder")
     parser.add_argument("--preset", choices=("bridge", "droid"), default=None, help="for RLDS and sample folders")
     parser.add_argument("--shared-scene", action="store_true", help="the episodes share one camera: fit jointly")
+    parser.add_argument(
+        "--evaluate",
+        type=Path,
+        default=None,
+        metavar="CAMERA_JSON",
+        help="fit nothing: score this camera.json on the episodes (scaled to their frames) with the same figures",
+    )
     parser.add_argument("--cache", type=Path, default=None, help="cache folder (default: none)")
     parser.add_argument("--mp4", action="store_true", help="also write overlay.mp4 of every frame")
     parser.add_argument("--quiet", action="store_true", help="no progress messages")
@@ -145,9 +154,17 @@ def main(argv: list[str] | None = None) -> int:
         if len(episodes) > 1 and not args.shared_scene:
             print("several --episode values need --shared-scene (one camera for all)", file=sys.stderr)
             return 1
-        init = initial_camera(episodes[0], args.camera, args.init)
         config = RegistrationConfig(fit_focal=FOCAL_CHOICES[args.focal])
-        result = register(episodes, args.camera, init, config, args.cache, log=not args.quiet)
+        if args.evaluate is not None:
+            given = CameraCalibration.load(args.evaluate)
+            key = args.camera or default_static_camera(episodes[0])
+            frames = episodes[0].cameras.get(key) if key is not None else None
+            if frames is not None and (given.width, given.height) != (frames.width, frames.height):
+                given = given.scaled(frames.width, frames.height)
+            result = evaluate(episodes, given, key, config, args.cache, log=not args.quiet)
+        else:
+            init = initial_camera(episodes[0], args.camera, args.init)
+            result = register(episodes, args.camera, init, config, args.cache, log=not args.quiet)
         args.out.mkdir(parents=True, exist_ok=True)
         result.calibration.save(args.out / "camera.json")
         camera = str(result.calibration.extra.get("camera") or args.camera)
