@@ -343,7 +343,8 @@ def plan_scenes(
     """Group the selected episodes by scene and register each scene's cameras once, jointly.
 
     A scene's fit uses up to ``max_episodes`` of its episodes (evenly spread): one camera seen by more
-    robot motion. It is cached like every registration. Episodes then check it before using it
+    robot motion. It is cached like every registration; with ``config.workers > 1`` scenes are fitted
+    in parallel processes (:func:`register_scene` per scene). Episodes then check it before using it
     (:func:`resolve_cameras`), so a scene whose camera moved between episodes costs time, not quality.
 
     Args:
@@ -358,11 +359,11 @@ def plan_scenes(
         return ScenePlan()
     from tqdm import tqdm
 
-    from rebot_lerobot.calibrate.fit import register
     from rebot_lerobot.sources.scenes import read_scene_file
 
     if config.scenes == "auto":
-        named = {index: source.load(index).scene_id for index in indices}
+        reading = tqdm(indices, desc="read scenes", unit="ep", disable=not progress)
+        named = {index: source.load(index).scene_id for index in reading}
     else:
         given = read_scene_file(config.scenes)
         named = {index: given.get(index) for index in indices}
@@ -373,23 +374,88 @@ def plan_scenes(
     members = {scene: group for scene, group in members.items() if len(group) > 1}
     plan = ScenePlan(scene_of={i: scene for scene, group in members.items() for i in group})
     cache_dir = _cache_root(config) / "calibration"
-    for scene, group in tqdm(members.items(), desc="register scenes", unit="scene", disable=not progress):
-        chosen = [group[round(k)] for k in np.linspace(0, len(group) - 1, min(max_episodes, len(group)))]
-        episodes = [source.load(i) for i in dict.fromkeys(chosen)]
-        for camera, init in registration_inits(episodes[0]).items():
-            try:
-                result = register(episodes, camera, init, config=registration, cache_dir=cache_dir)
-            except RebotError as exc:
-                logger.warning("scene %s/%s: joint registration failed (%s); its episodes register alone",
-                               scene, camera, exc)  # fmt: skip
-                continue
-            if not result.confident:
-                logger.warning("scene %s/%s: joint registration not confident (%s); its episodes register alone",
-                               scene, camera, "; ".join(result.reasons))  # fmt: skip
-                continue
-            result.calibration.extra["scene"] = scene
-            plan.cameras.setdefault(scene, {})[camera] = result.calibration
+    jobs = [(scene, _evenly_chosen(group, max_episodes)) for scene, group in members.items()]
+    bar = tqdm(total=len(jobs), desc="register scenes", unit="scene", disable=not progress)
+    if config.workers == 1 or len(jobs) < 2:
+        fitted = []
+        for scene, chosen in jobs:
+            fitted.append(register_scene(source, scene, chosen, registration, cache_dir))
+            bar.update()
+    else:
+        import multiprocessing
+
+        # Scenes are independent jobs, like episodes: the same spawn pool, one scene per task.
+        context = multiprocessing.get_context("spawn")
+        with context.Pool(min(config.workers, len(jobs)), initializer=_init_scene_worker,
+                          initargs=(config.source, config.preset, registration, str(cache_dir))) as pool:  # fmt: skip
+            fitted = []
+            for result in pool.imap_unordered(_scene_worker, jobs):
+                fitted.append(result)
+                bar.update()
+    bar.close()
+    for scene, cameras in fitted:
+        if cameras:
+            plan.cameras[scene] = cameras
     return plan
+
+
+def _evenly_chosen(items: list[int], count: int) -> list[int]:
+    """At most ``count`` of ``items``, evenly spread, first and last included, in order."""
+    positions = np.linspace(0, len(items) - 1, min(count, len(items))).round().astype(int)
+    return [items[p] for p in dict.fromkeys(positions.tolist())]
+
+
+def register_scene(
+    source: EpisodeSource,
+    scene: str,
+    indices: list[int],
+    registration: RegistrationConfig | None,
+    cache_dir: Path,
+) -> tuple[str, dict[str, CameraCalibration]]:
+    """``(scene, {camera: joint fit})``: every registrable camera fitted jointly to episodes ``indices``.
+
+    Fits that fail or are not confident are left out, with a warning: the scene's episodes then
+    register alone.
+    """
+    from rebot_lerobot.calibrate.fit import register
+
+    episodes = [source.load(i) for i in indices]
+    cameras: dict[str, CameraCalibration] = {}
+    for camera, init in registration_inits(episodes[0]).items():
+        try:
+            result = register(episodes, camera, init, config=registration, cache_dir=cache_dir)
+        except RebotError as exc:
+            logger.warning("scene %s/%s: joint registration failed (%s); its episodes register alone",
+                           scene, camera, exc)  # fmt: skip
+            continue
+        if not result.confident:
+            logger.warning("scene %s/%s: joint registration not confident (%s); its episodes register alone",
+                           scene, camera, "; ".join(result.reasons))  # fmt: skip
+            continue
+        result.calibration.extra["scene"] = scene
+        cameras[camera] = result.calibration
+    return scene, cameras
+
+
+_SCENE_WORKER: dict[str, object] = {}
+"""Per scene-registration worker process: the source, the registration parameters and the cache folder."""
+
+
+def _init_scene_worker(source: str, preset: str | None, registration: RegistrationConfig | None, cache: str) -> None:
+    from rebot_lerobot.sources.auto import open_source
+
+    _SCENE_WORKER.update(source=open_source(source, preset=preset), registration=registration, cache=Path(cache))
+
+
+def _scene_worker(job: tuple[str, list[int]]) -> tuple[str, dict[str, CameraCalibration]]:
+    scene, indices = job
+    return register_scene(
+        _SCENE_WORKER["source"],
+        scene,
+        indices,
+        _SCENE_WORKER["registration"],
+        _SCENE_WORKER["cache"],  # type: ignore[arg-type]
+    )
 
 
 @dataclass

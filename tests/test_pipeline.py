@@ -279,16 +279,15 @@ def test_a_scene_is_registered_once_and_checked_on_every_episode(tmp_path: Path)
     preset = camera_preset("simplerenv_bridge").scaled(WIDTH, HEIGHT)
     moved = make_synthetic(scripted_pick_place(pick_xy_m=(0.31, -0.03), place_xy_m=(0.26, -0.12)), preset)
     sink = LeRobotSink(tmp_path / "source", video=VideoSettings(vcodec="h264", crf=18))
-    for order, (data, name) in enumerate(((first, "a"), (moved, "moved"), (second, "b"))):
-        episode = dataclasses.replace(data["episode"], episode_id=f"rig/{name}", scene_id="rig")
-        sink.write(episode, order)
+    for order, (data, scene) in enumerate(((first, "rig"), (moved, "rig"), (second, "rig"), (moved, "other"))):
+        sink.write(dataclasses.replace(data["episode"], scene_id=scene), order)
     sink.finalize()
     source = LeRobotSource(tmp_path / "source")
-    assert [source.load(i).scene_id for i in range(3)] == ["rig"] * 3  # written by the sink, read back
+    assert [source.load(i).scene_id for i in range(4)] == ["rig"] * 3 + ["other"]  # written by the sink, read back
 
     run_config = config(tmp_path / "source", tmp_path / "out")
-    plan = plan_scenes(source, [0, 1, 2], run_config, registration=FAST, max_episodes=2)
-    assert plan.scene_of == {0: "rig", 1: "rig", 2: "rig"}
+    plan = plan_scenes(source, [0, 1, 2, 3], run_config, registration=FAST, max_episodes=2)
+    assert plan.scene_of == {0: "rig", 1: "rig", 2: "rig"}  # "other" has one episode: no scene to share
     joint = plan.cameras["rig"]["image_0"]
     # Fitted to the first and the last episode (evenly spread), five loss frames each, one frame late.
     assert joint.extra["episodes"] == ["source/episode_0", "source/episode_2"] and joint.extra["scene"] == "rig"
@@ -311,5 +310,22 @@ def test_a_scene_is_registered_once_and_checked_on_every_episode(tmp_path: Path)
     assert by_file.scene_of == {0: "monday", 2: "monday"} and by_file.cameras_of(1) == {}
     np.testing.assert_allclose(by_file.cameras["monday"]["image_0"].T_world_from_camera, joint.T_world_from_camera)
     assert plan_scenes(source, [0, 1, 2], dataclasses.replace(run_config, scenes="none"), FAST) == ScenePlan()
+
+    # With workers, scenes are fitted in parallel processes, to the same cameras as one after another
+    # (separate caches; every fit accepted, so that there is a camera to compare).
+    quick = dataclasses.replace(FAST, levels=(80,), evals=(60,), time_offsets=(), loss_frames=6, max_frames=12,
+                                min_iou=0.0, max_reprojection_fraction=1.0, min_tracked_fraction=0.0)  # fmt: skip
+    scene_file.write_text(json.dumps({"monday": [0, 2], "tuesday": [1, 3]}))
+    plans = []
+    for workers in (2, 1):
+        by_workers = dataclasses.replace(
+            run_config, scenes=str(scene_file), workers=workers, background_cache=str(tmp_path / f"cache_{workers}")
+        )
+        plans.append(plan_scenes(source, [0, 1, 2, 3], by_workers, quick))
+    assert plans[0].scene_of == plans[1].scene_of == {0: "monday", 2: "monday", 1: "tuesday", 3: "tuesday"}
+    for scene in ("monday", "tuesday"):
+        parallel, serial = (p.cameras[scene]["image_0"] for p in plans)
+        np.testing.assert_allclose(parallel.T_world_from_camera, serial.T_world_from_camera)
+        assert parallel.extra["scene"] == scene
     with pytest.raises(PipelineError, match=r"scene file .* not found"):
         config(tmp_path / "source", tmp_path / "out", scenes=str(tmp_path / "missing.json"))

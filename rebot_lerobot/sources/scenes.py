@@ -9,8 +9,9 @@ grouping costs time, never a misplaced robot. The rules here only say what a dat
   (``<scene>/<task>/00/2023-03-17_15-31-07/raw/traj_group0/traj12``); RLDS keeps that path in
   ``episode_metadata/file_path``. Episodes of one session share the folder up to that timestamp.
   Bridge V1's numpy paths (``.../toysink2_bww/<task>/val/out.npy``) hold no session, so they give no scene.
-* **DROID** records each camera's extrinsics per episode (calibrated once per placement). Episodes
-  whose static cameras' recorded poses agree to 1 mm and 1 mrad share a placement.
+* **DROID** records each camera's extrinsics per episode, from the calibration in effect when it was
+  recorded. Episodes whose static cameras' recorded poses agree to 1 mm and 1 mrad share a placement
+  (a recalibration of the same placement splits it: a missed grouping, not a wrong one).
 * **A user's file** (:func:`read_scene_file`) names the scenes outright.
 """
 
