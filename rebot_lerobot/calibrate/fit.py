@@ -23,7 +23,8 @@ Pipeline for one camera of one or several episodes (several = one scene, one sha
    coarse to fine (80, 160, 320 px long side), pose + focal (+ pixel aspect after a global search; the
    focal is held where the cameras' intrinsics are known: DROID's ZED 2). After the coarse level the loss
    is evaluated for each video-to-state offset in ``time_offsets`` (frames; states interpolated in
-   joint space) and the finer levels run at the best one; ``subframe_step`` either side is tried last.
+   joint space), the best ``offset_candidates`` get a short coarse fit each, and the finer levels run
+   at the best of those; ``subframe_step`` either side is tried last.
 5. **Quality.** The twin is rendered by MuJoCo (segmentation pass) at the source resolution for every
    frame: IoU against the real region (summed over frames; for the WidowX the region is first refined
    by colour, :func:`~rebot_lerobot.calibrate.track.refine_robot_region`), over all pixels and over the
@@ -36,6 +37,7 @@ Pipeline for one camera of one or several episodes (several = one scene, one sha
    failures are reported (``confident: false`` with reasons), never silently used.
 
 Results are cached on disk per episode(s) + camera + video identity + parameters (:class:`RegistrationCache`).
+:func:`evaluate` runs steps 1 and 5 only, for a given camera (one fitted to other episodes of the scene).
 """
 
 from __future__ import annotations
