@@ -251,26 +251,34 @@ def resolve_cameras(
     found: dict[str, CameraCalibration] = {}
     if calibration == "auto":
         from rebot_lerobot.calibrate.fit import evaluate, register
+        from rebot_lerobot.calibrate.track import CalibrationError
 
         for camera, init in registration_inits(episode).items():
-            shared = (scene_cameras or {}).get(camera)
-            if shared is not None:
-                frames = episode.cameras[camera]
-                shared = _fit_calibration(shared, frames.height, frames.width)
-                checked = evaluate(episode, shared, camera, config=registration, cache_dir=cache_dir)
-                if checked.confident:
-                    checked.calibration.extra["scene"] = shared.extra.get("scene")
-                    found[camera] = checked.calibration
-                    continue
-                logger.warning("%s/%s: the scene's camera is not confident on this episode (%s); registering "
-                               "the episode alone", episode.episode_id, camera, "; ".join(checked.reasons))  # fmt: skip
-            result = register(episode, camera, init, config=registration, cache_dir=cache_dir)
+            fallback = "dataset's" if not isinstance(init, str) else "preset"
+            try:
+                shared = (scene_cameras or {}).get(camera)
+                if shared is not None:
+                    frames = episode.cameras[camera]
+                    shared = _fit_calibration(shared, frames.height, frames.width)
+                    checked = evaluate(episode, shared, camera, config=registration, cache_dir=cache_dir)
+                    if checked.confident:
+                        checked.calibration.extra["scene"] = shared.extra.get("scene")
+                        found[camera] = checked.calibration
+                        continue
+                    logger.warning("%s/%s: the scene's camera is not confident here (%s); registering the "
+                                   "episode alone", episode.episode_id, camera, "; ".join(checked.reasons))  # fmt: skip
+                result = register(episode, camera, init, config=registration, cache_dir=cache_dir)
+            except CalibrationError as exc:
+                # One camera that cannot be registered (the robot never moves in its view) must not end the
+                # run: the episode keeps the fallback camera, which the guess-camera rule may then reject.
+                logger.warning("%s/%s: registration failed (%s); using the %s camera",
+                               episode.episode_id, camera, exc, fallback)  # fmt: skip
+                continue
             if result.confident:
                 found[camera] = result.calibration
             else:
                 logger.warning("%s/%s: registration not confident (%s); using the %s camera",
-                               episode.episode_id, camera, "; ".join(result.reasons),
-                               "dataset's" if not isinstance(init, str) else "preset")  # fmt: skip
+                               episode.episode_id, camera, "; ".join(result.reasons), fallback)  # fmt: skip
     elif calibration not in (None, "preset"):
         root = Path(str(calibration))
         safe_id = episode.episode_id.replace("/", "_")

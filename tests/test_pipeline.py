@@ -329,3 +329,16 @@ def test_a_scene_is_registered_once_and_checked_on_every_episode(tmp_path: Path)
         assert parallel.extra["scene"] == scene
     with pytest.raises(PipelineError, match=r"scene file .* not found"):
         config(tmp_path / "source", tmp_path / "out", scenes=str(tmp_path / "missing.json"))
+
+
+def test_a_camera_that_cannot_be_registered_keeps_its_fallback(caplog: pytest.LogCaptureFixture) -> None:
+    """The robot never moves in view: registration fails for that camera, the run goes on with the preset."""
+    from tests.test_calibrate import FAST, make_synthetic, replace_frames
+
+    synthetic = make_synthetic()
+    episode = synthetic["episode"]
+    still = replace_frames(episode, np.repeat(np.asarray(synthetic["video"])[:1], episode.length, axis=0))
+    with caplog.at_level(logging.WARNING, logger="rebot_lerobot.pipeline"):
+        cameras = resolve_cameras(still, "auto", None, FAST)
+    assert cameras["image_0"].extra.get("preset") == "simplerenv_bridge"
+    assert "registration failed" in caplog.text and "moving robot" in caplog.text
