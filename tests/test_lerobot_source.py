@@ -11,6 +11,7 @@ from rebot_lerobot.errors import SourceError
 from rebot_lerobot.sinks.lerobot import LeRobotSink, VideoSettings
 from rebot_lerobot.sources.lerobot import LeRobotKeyMap, LeRobotSource, normalise_robot_type
 from rebot_lerobot.sources.samples import SamplesSource
+from rebot_lerobot.sources.scenes import scene_from_extrinsics
 from rebot_lerobot.twin.camera import rpy_to_matrix
 from tests.helpers import psnr
 
@@ -129,3 +130,6 @@ def test_lerobot_droid_port_loads_with_its_extrinsics(tmp_path: Path) -> None:
     assert camera.extra["origin"] == "camera_extrinsics.exterior_1_left"
     # The port fills unknown extrinsics with zeros: no calibration rather than a camera at the base.
     assert source.load(1).calibration == {}
+    # The recorded extrinsics name the camera placement (sources/scenes.py); none when they are unknown.
+    assert episode.scene_id == scene_from_extrinsics(episode.calibration) and episode.scene_id is not None
+    assert source.load(1).scene_id is None
