@@ -41,6 +41,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     print(f"{'episode':22s} {'camera':16s} {'region %':>8s} {'IoU old':>8s} {'IoU new':>8s} {'better':>7s}")
     wins = losses = 0
+    static_fraction = RegistrationConfig().static_fraction
     for dataset, source, index, camera in runs(args.only, args.episodes):
         episode = source.load(index)
         name = f"{dataset}_{episode.episode_id.split('/')[-1]}_{camera}.camera.json"
@@ -52,7 +53,6 @@ def main(argv: list[str] | None = None) -> int:
         wanted = set(frames.tolist())
         video = np.stack([f for i, f in enumerate(episode.cameras[camera]) if i in wanted])
         region = segment_robot_region(video, episode.robot_type)
-        static_fraction = RegistrationConfig().static_fraction
         moving = np.logical_and(*(twin_moves(m, static_fraction) for m in masks.values()))
         iou = {}
         for label, m in masks.items():

@@ -367,6 +367,7 @@ def plan_scenes(
         return ScenePlan()
     from tqdm import tqdm
 
+    from rebot_lerobot.calibrate.fit import evenly_spaced
     from rebot_lerobot.sources.scenes import read_scene_file
 
     if config.scenes == "auto":
@@ -382,7 +383,7 @@ def plan_scenes(
     members = {scene: group for scene, group in members.items() if len(group) > 1}
     plan = ScenePlan(scene_of={i: scene for scene, group in members.items() for i in group})
     cache_dir = _cache_root(config) / "calibration"
-    jobs = [(scene, _evenly_chosen(group, max_episodes)) for scene, group in members.items()]
+    jobs = [(scene, evenly_spaced(np.array(group), max_episodes).tolist()) for scene, group in members.items()]
     bar = tqdm(total=len(jobs), desc="register scenes", unit="scene", disable=not progress)
     if config.workers == 1 or len(jobs) < 2:
         fitted = []
@@ -405,12 +406,6 @@ def plan_scenes(
         if cameras:
             plan.cameras[scene] = cameras
     return plan
-
-
-def _evenly_chosen(items: list[int], count: int) -> list[int]:
-    """At most ``count`` of ``items``, evenly spread, first and last included, in order."""
-    positions = np.linspace(0, len(items) - 1, min(count, len(items))).round().astype(int)
-    return [items[p] for p in dict.fromkeys(positions.tolist())]
 
 
 def register_scene(

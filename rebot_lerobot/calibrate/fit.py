@@ -663,10 +663,11 @@ def resolve_init(
 # --------------------------------------------------------------------------------------------------
 
 
-def _select(frames_with_robot: np.ndarray, count: int) -> np.ndarray:
-    if len(frames_with_robot) <= count:
-        return frames_with_robot
-    return frames_with_robot[np.unique(np.linspace(0, len(frames_with_robot) - 1, count).round().astype(int))]
+def evenly_spaced(items: np.ndarray, count: int) -> np.ndarray:
+    """At most ``count`` of ``items`` (1-D), evenly spread, the first and the last included, in order."""
+    if len(items) <= count:
+        return items
+    return items[np.unique(np.linspace(0, len(items) - 1, count).round().astype(int))]
 
 
 def _track(
@@ -885,7 +886,7 @@ def _register(
     if sum(len(w) for w in with_robot) < 3:
         raise CalibrationError(f"camera {camera!r}: fewer than 3 frames show a moving robot; nothing to register")
     per_episode_frames = max(3, config.loss_frames // len(data))
-    loss_frames = [_select(w, per_episode_frames) for w in with_robot]
+    loss_frames = [evenly_spaced(w, per_episode_frames) for w in with_robot]
 
     def posed_list(silhouette: RobotSilhouette, shift: float) -> list[PosedRobot]:
         return [_posed_at(silhouette, d, f, shift) for d, f in zip(data, loss_frames, strict=True)]
@@ -915,7 +916,7 @@ def _register(
     if initial is None:
         say("no initial camera: global search")
         # The search scores thousands of cameras: a subset of the loss frames is enough to rank them.
-        subset = [_select(np.arange(len(f)), max(3, config.search_frames // len(data))) for f in loss_frames]
+        subset = [evenly_spaced(np.arange(len(f)), max(3, config.search_frames // len(data))) for f in loss_frames]
         raw = [d.region_raw[f[i]] for d, f, i in zip(data, loss_frames, subset, strict=True)]
         centres, blobs = [], []
         for d in data:
