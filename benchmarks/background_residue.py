@@ -26,8 +26,12 @@ import numpy as np
 
 from rebot_lerobot.background.__main__ import debug_strip
 from rebot_lerobot.background.cache import BackgroundStage
-from rebot_lerobot.background.segment import MovingForegroundSegmenter, SegmentHints, TwinGuidedSegmenter
-from rebot_lerobot.pipeline import background_hints, render_robot_twin, resolve_cameras
+from rebot_lerobot.background.episode import background_hints
+from rebot_lerobot.background.moving import MovingForegroundSegmenter
+from rebot_lerobot.background.segment import SegmentHints
+from rebot_lerobot.background.twin_guided import TwinGuidedSegmenter
+from rebot_lerobot.calibrate.cameras import resolve_cameras
+from rebot_lerobot.replay.twin_render import render_robot_twin
 from rebot_lerobot.sources.samples import SamplesSource
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"

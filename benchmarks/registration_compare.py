@@ -24,9 +24,11 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.registration import SHARED, runs
-from rebot_lerobot.calibrate.fit import RegistrationConfig, twin_masks_for, twin_moves
+from rebot_lerobot.calibrate.config import RegistrationConfig
+from rebot_lerobot.calibrate.loss import twin_moves
+from rebot_lerobot.calibrate.quality import twin_masks_for
 from rebot_lerobot.calibrate.track import segment_robot_region
-from rebot_lerobot.twin.camera import CameraCalibration
+from rebot_lerobot.camera import CameraCalibration
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -23,8 +23,9 @@ import time
 import numpy as np
 
 from rebot_lerobot.calibrate import CameraModel, RegionConfig, RegistrationConfig, register
+from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.sample import SAMPLE_IMAGE_SIZE, sample_episode
-from rebot_lerobot.twin.camera import CameraCalibration, camera_preset
+from rebot_lerobot.twin.camera import camera_preset
 
 OFFSET = np.array([0.02, -0.025, 0.012, 0.018, -0.02, 0.008, np.log(1.04), 0.0])
 """Initial camera as a perturbation of the truth: rotation vector (rad), camera centre shift (m), log focal

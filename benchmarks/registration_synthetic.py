@@ -12,7 +12,7 @@ camera position and rotation error, focal length, IoU, reprojection, seconds.
             [--focal auto|fit|hold] [--static-fraction F]
 
 By default the ZED 2 focal length is held (search and fit), as for every DROID camera
-(``calibrate.fit.KNOWN_INTRINSICS_ROBOTS``); ``--focal fit`` frees it. ``--static-fraction 0`` scores
+(``calibrate.config.KNOWN_INTRINSICS_ROBOTS``); ``--focal fit`` frees it. ``--static-fraction 0`` scores
 the pixels where the twin never moves too (``RegistrationConfig.static_fraction = None``). ``--init
 truth`` starts a local fit from the true camera, as from a DROID episode's own extrinsics.
 """
@@ -30,10 +30,11 @@ import numpy as np
 
 from rebot_lerobot.calibrate import RegionConfig, RegistrationConfig, RobotSilhouette, register, render_robot
 from rebot_lerobot.calibrate.__main__ import FOCAL_CHOICES
+from rebot_lerobot.camera import CameraCalibration, zed2_intrinsics
 from rebot_lerobot.frames import ArrayFrames
 from rebot_lerobot.replay.controller import track_states
 from rebot_lerobot.sources.samples import SamplesSource
-from rebot_lerobot.twin.camera import CameraCalibration, look_at_camera, zed2_intrinsics
+from rebot_lerobot.twin.camera import look_at_camera
 from rebot_lerobot.twin.scene import Scene, SceneConfig
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "droid"

@@ -23,7 +23,8 @@ from pathlib import Path
 from tqdm import tqdm
 
 from rebot_lerobot.errors import EpisodeError, RebotError
-from rebot_lerobot.sinks.lerobot import LeRobotSink, VideoSettings, WriteMode, push_and_report
+from rebot_lerobot.sinks.hub import push_and_report
+from rebot_lerobot.sinks.lerobot import LeRobotSink, VideoSettings, WriteMode
 from rebot_lerobot.sources.auto import open_source
 from rebot_lerobot.sources.base import EpisodeSource, parse_episode_selection
 

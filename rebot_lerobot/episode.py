@@ -14,9 +14,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.errors import EpisodeError
 from rebot_lerobot.frames import Frames
-from rebot_lerobot.twin.camera import CameraCalibration
 
 ROBOT_TYPES: dict[str, str] = {
     "widowx_250s": "Trossen WidowX 250 6-DOF (BridgeData V2)",

@@ -27,8 +27,9 @@ from rebot_lerobot.background import (
     TwinGuidedSegmenter,
 )
 from rebot_lerobot.background.__main__ import main as cli_main
+from rebot_lerobot.background.arrays import fit_channel_affine
 from rebot_lerobot.background.cache import params_hash
-from rebot_lerobot.background.segment import fit_channel_affine, hysteresis
+from rebot_lerobot.background.masks import hysteresis
 from rebot_lerobot.frames import VideoFileFrames
 from tests.helpers import psnr, write_video
 
@@ -430,7 +431,8 @@ def test_real_bridge_video_downscaled() -> None:
 @pytest.mark.slow
 def test_cli_on_a_dataset_is_guided_by_the_twin(tmp_path: Path) -> None:
     """A dataset episode is segmented as the pipeline does it: the replayed twin's masks are removed."""
-    from rebot_lerobot.pipeline import render_robot_twin, resolve_cameras
+    from rebot_lerobot.calibrate.cameras import resolve_cameras
+    from rebot_lerobot.replay.twin_render import render_robot_twin
     from rebot_lerobot.sample import write_sample_dataset
     from rebot_lerobot.sources.lerobot import LeRobotSource
 

@@ -30,11 +30,12 @@ from rebot_lerobot.calibrate import (
 )
 from rebot_lerobot.calibrate.__main__ import main as calibrate_main
 from rebot_lerobot.calibrate.pnp import rotation_matrix
+from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.episode import Episode
 from rebot_lerobot.frames import ArrayFrames
 from rebot_lerobot.replay.controller import track_states
 from rebot_lerobot.replay.scripted import scripted_pick_place
-from rebot_lerobot.twin.camera import CameraCalibration, camera_preset
+from rebot_lerobot.twin.camera import camera_preset
 from rebot_lerobot.twin.robots import RobotError
 from rebot_lerobot.twin.scene import Scene, SceneConfig
 from tests.helpers import write_video
@@ -128,7 +129,7 @@ def test_silhouette_rasteriser_matches_mujoco(synthetic: dict[str, object]) -> N
 
 def test_silhouette_loss_leaves_out_the_robot_parts_that_never_move(synthetic: dict[str, object]) -> None:
     """Moving foreground cannot see the base: scored there, the true camera looks wrong."""
-    from rebot_lerobot.calibrate.fit import _SilhouetteLoss
+    from rebot_lerobot.calibrate.loss import SilhouetteLoss
     from rebot_lerobot.twin.camera import look_at_camera
 
     episode: Episode = synthetic["episode"]
@@ -142,8 +143,8 @@ def test_silhouette_loss_leaves_out_the_robot_parts_that_never_move(synthetic: d
     region = masks & ~static  # what a moving-foreground region sees of the true twin
     posed = [silhouette.pose(qpos, episode.gripper)]
     model = CameraModel(side)
-    scoring_all = _SilhouetteLoss(model, posed, [region], 160)
-    leaving_out_static = _SilhouetteLoss(model, posed, [region], 160, static_fraction=0.9)
+    scoring_all = SilhouetteLoss(model, posed, [region], 160)
+    leaving_out_static = SilhouetteLoss(model, posed, [region], 160, static_fraction=0.9)
     truth, moved = np.zeros(8), np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.03, 0.0, 0.0])  # along the optical axis
     # The convex pieces are not the meshes, and parts that rarely move count: not exactly 0.
     assert leaving_out_static(truth) < 0.2

@@ -7,16 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rebot_lerobot.twin.camera import (
-    CameraCalibration,
-    CameraError,
-    camera_from_pose6,
-    camera_preset,
-    droid_camera,
-    is_guess,
-    look_at_camera,
-    simplerenv_bridge_camera,
-)
+from rebot_lerobot.camera import CameraCalibration, CameraError, camera_from_pose6, droid_camera
+from rebot_lerobot.twin.camera import camera_preset, is_guess, look_at_camera, simplerenv_bridge_camera
 from tests.conftest import shared_path
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from rebot_lerobot.geometry import matrix_to_rpy, rpy_to_matrix
 from rebot_lerobot.replay.controller import (
     ActionExecutor,
     ControllerError,
@@ -14,7 +15,6 @@ from rebot_lerobot.replay.controller import (
 )
 from rebot_lerobot.replay.scripted import scripted_pick_place
 from rebot_lerobot.sources.samples import SamplesSource
-from rebot_lerobot.twin.camera import matrix_to_rpy, rpy_to_matrix
 from rebot_lerobot.twin.scene import Scene, SceneConfig
 from tests.conftest import shared_path
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.episode import Episode, Provenance
 from rebot_lerobot.errors import EpisodeError
 from rebot_lerobot.frames import ArrayFrames
-from rebot_lerobot.twin.camera import CameraCalibration
 from tests.helpers import moving_square_frames
 
 

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from rebot_lerobot.errors import SourceError
+from rebot_lerobot.geometry import rpy_to_matrix
 from rebot_lerobot.sinks.lerobot import LeRobotSink, VideoSettings
 from rebot_lerobot.sources.lerobot import LeRobotKeyMap, LeRobotSource, normalise_robot_type
 from rebot_lerobot.sources.samples import SamplesSource
 from rebot_lerobot.sources.scenes import scene_from_extrinsics
-from rebot_lerobot.twin.camera import rpy_to_matrix
 from tests.helpers import psnr
 
 

@@ -13,21 +13,17 @@ import pytest
 import trimesh
 
 from rebot_lerobot.errors import RebotError
-from rebot_lerobot.twin.objects import (
+from rebot_lerobot.twin.objects import library_names, resolve_object
+from rebot_lerobot.twin.primitives import COLOURS, PRIMITIVE_DENSITY_KG_M3, PRIMITIVE_NAMES
+from rebot_lerobot.twin.scene_object import (
     COLLISION_CONDIM,
     COLLISION_FRICTION,
     COLLISION_GROUP,
-    COLOURS,
-    PRIMITIVE_DENSITY_KG_M3,
-    PRIMITIVE_NAMES,
-    SIMPLER_FOLDERS,
-    SIMPLER_NAMES,
     VISUAL_GROUP,
     ObjectError,
     SceneObject,
-    library_names,
-    resolve_object,
 )
+from rebot_lerobot.twin.simpler import SIMPLER_FOLDERS, SIMPLER_NAMES
 from tests.conftest import SHARED, shared_path
 
 SIMPLER_PHRASES = {

@@ -5,31 +5,26 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 import pytest
 from lerobot.datasets import LeRobotDataset
 
-from rebot_lerobot.pipeline import (
-    PipelineError,
-    ScenePlan,
-    SynthConfig,
-    Variant,
-    background_hints,
-    masks_at_video_times,
-    plan_scenes,
-    render_robot_twin,
-    resolve_cameras,
-    run,
-    shift_track,
-    synthesize_variant,
-)
+from rebot_lerobot.background.episode import background_hints, masks_at_video_times, shift_track
+from rebot_lerobot.calibrate.cameras import resolve_cameras
+from rebot_lerobot.calibrate.scenes import ScenePlan, plan_scenes
+from rebot_lerobot.camera import CameraCalibration
+from rebot_lerobot.executor import LocalExecutor
+from rebot_lerobot.pipeline import PipelineError, SynthConfig, run
 from rebot_lerobot.push import main as push_main
+from rebot_lerobot.replay.twin_render import render_robot_twin
 from rebot_lerobot.sample import write_sample_dataset
 from rebot_lerobot.sinks.lerobot import LeRobotSink, VideoSettings, is_lerobot_dataset, read_provenance, staging_dir_for
 from rebot_lerobot.sources.lerobot import LeRobotSource
-from rebot_lerobot.twin.camera import CameraCalibration, camera_preset
+from rebot_lerobot.synth.variant import Variant, synthesize_variant
+from rebot_lerobot.twin.camera import camera_preset
 
 pytestmark = [pytest.mark.robot_models, pytest.mark.slow]
 
@@ -198,14 +193,14 @@ def test_generic_guess_cameras_are_warned_about(caplog: pytest.LogCaptureFixture
         provenance=Provenance(source="test", episode_index=0, source_format="samples"),
         joint_positions=np.zeros((T, 7)),
     )
-    with caplog.at_level(logging.WARNING, logger="rebot_lerobot.pipeline"):
+    with caplog.at_level(logging.WARNING, logger="rebot_lerobot.calibrate.cameras"):
         cameras = resolve_cameras(episode, None)
     assert cameras["exterior_1_left"].extra["preset"] == "droid_exterior_1"
     assert "droid/guess/exterior_1_left" in caplog.text and "generic guess" in caplog.text
     caplog.clear()
     calibrated = camera_preset("droid_exterior_1")
     calibrated.extra = {"confident": True}
-    with caplog.at_level(logging.WARNING, logger="rebot_lerobot.pipeline"):
+    with caplog.at_level(logging.WARNING, logger="rebot_lerobot.calibrate.cameras"):
         resolve_cameras(dataclasses.replace(episode, calibration={"exterior_1_left": calibrated}), None)
     assert "generic guess" not in caplog.text
 
@@ -285,8 +280,8 @@ def test_a_scene_is_registered_once_and_checked_on_every_episode(tmp_path: Path)
     source = LeRobotSource(tmp_path / "source")
     assert [source.load(i).scene_id for i in range(4)] == ["rig"] * 3 + ["other"]  # written by the sink, read back
 
-    run_config = config(tmp_path / "source", tmp_path / "out")
-    plan = plan_scenes(source, [0, 1, 2, 3], run_config, registration=FAST, max_episodes=2)
+    cache = tmp_path / "out.rebot-cache" / "calibration"
+    plan = plan_scenes(source, [0, 1, 2, 3], "auto", cache, registration=FAST, max_episodes=2)
     assert plan.scene_of == {0: "rig", 1: "rig", 2: "rig"}  # "other" has one episode: no scene to share
     joint = plan.cameras["rig"]["image_0"]
     # Fitted to the first and the last episode (evenly spread), five loss frames each, one frame late.
@@ -294,7 +289,6 @@ def test_a_scene_is_registered_once_and_checked_on_every_episode(tmp_path: Path)
     assert joint.extra["time_offset_frames"] == 1.0
     assert _position_error_m(joint, truth) < 0.01
 
-    cache = tmp_path / "out.rebot-cache" / "calibration"
     shared = resolve_cameras(source.load(0), "auto", cache, FAST, plan.cameras_of(0))["image_0"]
     assert shared.extra["method"] == "evaluate" and shared.extra["scene"] == "rig"
     np.testing.assert_allclose(shared.T_world_from_camera, joint.T_world_from_camera)
@@ -306,10 +300,10 @@ def test_a_scene_is_registered_once_and_checked_on_every_episode(tmp_path: Path)
     # A user's scene file names the scenes instead; "none" registers every episode alone.
     scene_file = tmp_path / "scenes.json"
     scene_file.write_text(json.dumps({"monday": [0, 2], "tuesday": [1]}))
-    by_file = plan_scenes(source, [0, 1, 2], dataclasses.replace(run_config, scenes=str(scene_file)), FAST, 2)
+    by_file = plan_scenes(source, [0, 1, 2], str(scene_file), cache, FAST, 2)
     assert by_file.scene_of == {0: "monday", 2: "monday"} and by_file.cameras_of(1) == {}
     np.testing.assert_allclose(by_file.cameras["monday"]["image_0"].T_world_from_camera, joint.T_world_from_camera)
-    assert plan_scenes(source, [0, 1, 2], dataclasses.replace(run_config, scenes="none"), FAST) == ScenePlan()
+    assert plan_scenes(source, [0, 1, 2], "none", cache, FAST) == ScenePlan()
 
     # With workers, scenes are fitted in parallel processes, to the same cameras as one after another
     # (separate caches; every fit accepted, so that there is a camera to compare).
@@ -318,10 +312,17 @@ def test_a_scene_is_registered_once_and_checked_on_every_episode(tmp_path: Path)
     scene_file.write_text(json.dumps({"monday": [0, 2], "tuesday": [1, 3]}))
     plans = []
     for workers in (2, 1):
-        by_workers = dataclasses.replace(
-            run_config, scenes=str(scene_file), workers=workers, background_cache=str(tmp_path / f"cache_{workers}")
+        plans.append(
+            plan_scenes(
+                source,
+                [0, 1, 2, 3],
+                str(scene_file),
+                tmp_path / f"cache_{workers}",
+                quick,
+                executor=LocalExecutor(workers),
+                reopen=partial(LeRobotSource, tmp_path / "source"),
+            )
         )
-        plans.append(plan_scenes(source, [0, 1, 2, 3], by_workers, quick))
     assert plans[0].scene_of == plans[1].scene_of == {0: "monday", 2: "monday", 1: "tuesday", 3: "tuesday"}
     for scene in ("monday", "tuesday"):
         parallel, serial = (p.cameras[scene]["image_0"] for p in plans)
@@ -338,7 +339,7 @@ def test_a_camera_that_cannot_be_registered_keeps_its_fallback(caplog: pytest.Lo
     synthetic = make_synthetic()
     episode = synthetic["episode"]
     still = replace_frames(episode, np.repeat(np.asarray(synthetic["video"])[:1], episode.length, axis=0))
-    with caplog.at_level(logging.WARNING, logger="rebot_lerobot.pipeline"):
+    with caplog.at_level(logging.WARNING, logger="rebot_lerobot.calibrate.cameras"):
         cameras = resolve_cameras(still, "auto", None, FAST)
     assert cameras["image_0"].extra.get("preset") == "simplerenv_bridge"
     assert "registration failed" in caplog.text and "moving robot" in caplog.text

@@ -11,9 +11,11 @@ import numpy as np
 import pytest
 
 from rebot_lerobot.errors import EpisodeError, SourceError
-from rebot_lerobot.sources.rlds import RLDS_PRESETS, RLDSPreset, RLDSSource, get_preset, load_feature_specs
+from rebot_lerobot.geometry import rpy_to_matrix
+from rebot_lerobot.sources.rlds import RLDSSource
+from rebot_lerobot.sources.rlds_features import load_feature_specs
+from rebot_lerobot.sources.rlds_presets import RLDS_PRESETS, RLDSPreset, get_preset
 from rebot_lerobot.sources.tfrecord import TFRecordReader, encode_example, parse_example, write_tfrecord
-from rebot_lerobot.twin.camera import rpy_to_matrix
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 BRIDGE_DIR = SHARED / "data" / "bridge_rlds_debug" / "bridge_dataset" / "1.0.0"

@@ -8,9 +8,9 @@ import mujoco
 import numpy as np
 import pytest
 
+from rebot_lerobot.geometry import rpy_to_matrix
 from rebot_lerobot.replay.controller import rotation_error_rad, track_states
 from rebot_lerobot.sources.samples import SamplesSource
-from rebot_lerobot.twin.camera import rpy_to_matrix
 from rebot_lerobot.twin.robots import ROBOTS, RobotError, robot_spec
 from rebot_lerobot.twin.scene import Scene, SceneConfig
 from tests.conftest import shared_path

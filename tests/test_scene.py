@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rebot_lerobot.twin.camera import CameraCalibration, camera_preset, look_at_camera
-from rebot_lerobot.twin.objects import parse_primitive
+from rebot_lerobot.camera import CameraCalibration
+from rebot_lerobot.twin.camera import camera_preset, look_at_camera
+from rebot_lerobot.twin.primitives import parse_primitive
 from rebot_lerobot.twin.scene import PlacedObject, Scene, SceneConfig
 
 pytestmark = pytest.mark.robot_models

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.errors import SourceError
 from rebot_lerobot.sources.scenes import read_scene_file, scene_from_extrinsics, session_from_path
-from rebot_lerobot.twin.camera import CameraCalibration
 
 BRIDGE_V2 = "/data/bridge_data_v2/datacol2_toykitchen2/put_pot_in_sink/00/2023-03-17_15-31-07/raw/traj_group0/traj12"
 

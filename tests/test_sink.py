@@ -1,4 +1,4 @@
-"""The LeRobot writer: round trip, atomicity, resume, overwrite, push offline, full disk."""
+"""The LeRobot writer: round trip, atomicity, resume, overwrite, full disk."""
 
 from __future__ import annotations
 
@@ -11,12 +11,11 @@ import numpy as np
 import pytest
 from lerobot.datasets import LeRobotDataset
 
-from rebot_lerobot.errors import EpisodeError, PushError, SinkError
+from rebot_lerobot.errors import EpisodeError, SinkError
 from rebot_lerobot.sinks.lerobot import (
     LeRobotSink,
     VideoSettings,
     is_lerobot_dataset,
-    push_dataset,
     read_provenance,
     staging_dir_for,
 )
@@ -119,16 +118,6 @@ def test_resume_refuses_a_different_run(bridge_samples: Path, tmp_path: Path) ->
     sink.write(SamplesSource(bridge_samples).load(0), 0)
     with pytest.raises(SinkError, match="different run"):
         LeRobotSink(out, mode="resume", run_info={"source": "b"})
-
-
-def test_push_offline_fails_clearly_and_keeps_local(bridge_samples: Path, tmp_path: Path) -> None:
-    out = tmp_path / "ds"
-    write_all(SamplesSource(bridge_samples, episodes=[0]), out)
-    assert os.environ.get("HF_HUB_OFFLINE") == "1"
-    with pytest.raises(PushError, match="HF_HUB_OFFLINE") as info:
-        push_dataset(out, "someone/ds")
-    assert str(out) in str(info.value)
-    assert LeRobotDataset("local/ds", root=out).meta.total_episodes == 1
 
 
 def _can_mount_tmpfs() -> bool:

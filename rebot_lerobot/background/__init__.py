@@ -4,12 +4,17 @@ This is stage B of ReBot (see ``rebot-paper.tex``, "Real-world Background Inpain
 GroundedSAM2 to segment the robot and object and ProPainter to remove them; their weights cannot be
 fetched here, so the default path is weight-free:
 
-* :mod:`~rebot_lerobot.background.segment`: :class:`MovingForegroundSegmenter` (video only, a robust
-  per-pixel background model), :class:`TwinGuidedSegmenter` (rendered robot masks + image evidence),
-  :class:`ObjectPointSegmenter` (GrabCut from a prompt point, then tracked), optional SAM2.
-* :mod:`~rebot_lerobot.background.inpaint`: :class:`TemporalInpainter` (fill from frames where a pixel
-  is visible, spatial fill only for never-seen pixels, per-frame gain so the fill follows exposure),
-  :class:`OpenCVInpainter` (per-frame ``cv2.inpaint`` baseline), optional ProPainter.
+* :mod:`~rebot_lerobot.background.segment`: the segmenter interface (:class:`SegmentHints`,
+  :class:`Segmenter`); segmenters: :class:`MovingForegroundSegmenter` (:mod:`.moving`, video only, a
+  robust per-pixel background model), :class:`TwinGuidedSegmenter` (:mod:`.twin_guided`, rendered robot
+  masks + image evidence), :class:`ObjectPointSegmenter` (:mod:`.object_point`, GrabCut from a prompt
+  point, then tracked), optional SAM2 (:mod:`.sam2_segmenter`).
+* :mod:`~rebot_lerobot.background.inpaint`: the inpainter interface (:class:`InpaintResult`,
+  :class:`Inpainter`) and :class:`TemporalInpainter` (fill from frames where a pixel is visible, spatial
+  fill only for never-seen pixels, per-frame gain so the fill follows exposure; camera motion in
+  :mod:`.motion`); :mod:`.inpaint_baselines`: :class:`OpenCVInpainter` (per-frame ``cv2.inpaint``
+  baseline), optional ProPainter.
+* :mod:`.arrays` and :mod:`.masks`: array and mask helpers shared by segmenters and inpainters.
 * :mod:`~rebot_lerobot.background.cache`: one background per (episode, camera, parameters) on disk.
 
 Command line: ``python -m rebot_lerobot.background SRC --out DIR`` (see ``__main__``).
@@ -26,21 +31,13 @@ class BackgroundError(RebotError, ValueError):
 
 # The submodules import BackgroundError from this package, so they are imported after it is defined.
 from rebot_lerobot.background.cache import BackgroundCache, BackgroundStage, CachedBackground, CacheKey  # noqa: E402
-from rebot_lerobot.background.inpaint import (  # noqa: E402
-    Inpainter,
-    InpaintResult,
-    OpenCVInpainter,
-    ProPainterInpainter,
-    TemporalInpainter,
-)
-from rebot_lerobot.background.segment import (  # noqa: E402
-    MovingForegroundSegmenter,
-    ObjectPointSegmenter,
-    SAM2Segmenter,
-    Segmenter,
-    SegmentHints,
-    TwinGuidedSegmenter,
-)
+from rebot_lerobot.background.inpaint import Inpainter, InpaintResult, TemporalInpainter  # noqa: E402
+from rebot_lerobot.background.inpaint_baselines import OpenCVInpainter, ProPainterInpainter  # noqa: E402
+from rebot_lerobot.background.moving import MovingForegroundSegmenter  # noqa: E402
+from rebot_lerobot.background.object_point import ObjectPointSegmenter  # noqa: E402
+from rebot_lerobot.background.sam2_segmenter import SAM2Segmenter  # noqa: E402
+from rebot_lerobot.background.segment import Segmenter, SegmentHints  # noqa: E402
+from rebot_lerobot.background.twin_guided import TwinGuidedSegmenter  # noqa: E402
 
 __all__ = [
     "BackgroundCache",

@@ -37,7 +37,8 @@ import numpy as np
 
 from rebot_lerobot.background import BackgroundError
 from rebot_lerobot.background.cache import BackgroundCache, BackgroundStage
-from rebot_lerobot.background.segment import SegmentHints, TwinGuidedSegmenter
+from rebot_lerobot.background.segment import SegmentHints
+from rebot_lerobot.background.twin_guided import TwinGuidedSegmenter
 from rebot_lerobot.episode import Episode
 from rebot_lerobot.errors import RebotError, SourceError
 from rebot_lerobot.frames import VideoFileFrames
@@ -89,7 +90,9 @@ def twin_guidance(
     episode: Episode, camera: str, calibration: str | None, cache_dir: Path | None = None
 ) -> SegmentHints | None:
     """Segmentation hints from the robot-only twin for one camera, or None when it has no calibration."""
-    from rebot_lerobot.pipeline import background_hints, render_robot_twin, resolve_cameras
+    from rebot_lerobot.background.episode import background_hints
+    from rebot_lerobot.calibrate.cameras import resolve_cameras
+    from rebot_lerobot.replay.twin_render import render_robot_twin
 
     cameras = resolve_cameras(episode, calibration, cache_dir)
     if camera not in cameras:

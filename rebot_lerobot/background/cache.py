@@ -23,14 +23,10 @@ from typing import Any
 import numpy as np
 
 from rebot_lerobot.background import BackgroundError
+from rebot_lerobot.background.arrays import VideoLike, as_video
 from rebot_lerobot.background.inpaint import Inpainter, TemporalInpainter
-from rebot_lerobot.background.segment import (
-    MovingForegroundSegmenter,
-    Segmenter,
-    SegmentHints,
-    VideoLike,
-    as_video,
-)
+from rebot_lerobot.background.moving import MovingForegroundSegmenter
+from rebot_lerobot.background.segment import Segmenter, SegmentHints
 
 CACHE_VERSION = 1
 """Bumped when the stored format or the algorithms change in a way parameters do not capture."""

@@ -1,36 +1,35 @@
-"""Fill the masked robot and object pixels of a real video with the background behind them.
+"""The inpainter interface and the default inpainter: fill masked pixels with the background behind them.
 
+* :class:`InpaintResult` and the :class:`Inpainter` protocol: what every inpainter returns and provides.
 * :class:`TemporalInpainter` (default): a masked pixel is filled from the frames in which the same
   scene point is visible (static camera: one clean plate, the per-pixel median of visible samples;
-  moving camera: neighbouring frames aligned with Farneback optical flow). Only pixels never visible
-  in any frame are filled spatially (``cv2.inpaint`` Telea), and this is reported in the result.
-  A per-frame per-channel gain/offset, fitted on unmasked pixels, makes the fill follow the camera's
-  auto-exposure, so filled regions flicker no more than the real background.
-* :class:`OpenCVInpainter`: per-frame ``cv2.inpaint``, the baseline the temporal one is measured against.
-* :class:`ProPainterInpainter`: ProPainter (the paper's choice) when a local checkout with weights exists.
+  moving camera: neighbouring frames aligned with Farneback optical flow, see
+  :mod:`~rebot_lerobot.background.motion`). Only pixels never visible in any frame are filled spatially
+  (``cv2.inpaint`` Telea), and this is reported in the result. A per-frame per-channel gain/offset,
+  fitted on unmasked pixels, makes the fill follow the camera's auto-exposure, so filled regions flicker
+  no more than the real background.
+
+The baselines it is measured against (per-frame ``cv2.inpaint``, optional ProPainter) are in
+:mod:`~rebot_lerobot.background.inpaint_baselines`.
 """
 
 from __future__ import annotations
 
-import subprocess
-import sys
-import tempfile
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
 import cv2
 import numpy as np
 
-from rebot_lerobot.background import BackgroundError
-from rebot_lerobot.background.segment import (
+from rebot_lerobot.background.arrays import (
     VideoLike,
-    _evenly_spaced,
-    _params_of,
     as_video,
     check_masks,
+    evenly_spaced,
     fit_channel_affine,
+    params_of,
 )
+from rebot_lerobot.background.motion import corner_shift, global_motion, gray_small
 
 
 @dataclass
@@ -153,42 +152,6 @@ def telea(image: np.ndarray, hole: np.ndarray, radius: int) -> np.ndarray:
     return cv2.inpaint(np.ascontiguousarray(image), hole.astype(np.uint8) * 255, radius, cv2.INPAINT_TELEA)
 
 
-def _gray_small(frame: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    return cv2.resize(cv2.cvtColor(frame, cv2.COLOR_RGB2GRAY), size, interpolation=cv2.INTER_AREA)
-
-
-def _flow(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Farneback flow ``(h, w, 2)`` from gray image ``a`` to ``b``; pyramid and window scaled to the size."""
-    side = min(a.shape[:2])
-    levels = int(np.clip(np.log2(side / 24.0), 1, 4))
-    window = 21 if side >= 200 else 13 if side >= 100 else 9
-    return cv2.calcOpticalFlowFarneback(a, b, None, 0.5, levels, window, 3, 5, 1.1, 0)
-
-
-def _global_motion(a: np.ndarray, b: np.ndarray, valid: np.ndarray) -> np.ndarray | None:
-    """Homography ``(3, 3)`` mapping pixels of gray ``a`` to ``b``, from Farneback flow on ``valid`` pixels.
-
-    ``None`` when too few pixels are valid or RANSAC fails.
-    """
-    flow = _flow(a, b)
-    step = max(1, min(a.shape[:2]) // 48)
-    ys, xs = np.mgrid[0 : a.shape[0] : step, 0 : a.shape[1] : step]
-    keep = valid[ys, xs]
-    if keep.sum() < 16:
-        return None
-    src = np.stack([xs[keep], ys[keep]], axis=-1).astype(np.float32)
-    dst = src + flow[ys[keep], xs[keep]]
-    matrix, _ = cv2.findHomography(src, dst, cv2.RANSAC, 1.0)
-    return matrix
-
-
-def _corner_shift(matrix: np.ndarray, width: int, height: int) -> float:
-    """Mean displacement in pixels of the image corners under ``matrix``."""
-    corners = np.float32([[0, 0], [width - 1, 0], [0, height - 1], [width - 1, height - 1]])[None]
-    moved = cv2.perspectiveTransform(corners, matrix)
-    return float(np.linalg.norm(moved - corners, axis=-1).mean())
-
-
 # --------------------------------------------------------------------------------------------------
 # Temporal inpainter
 # --------------------------------------------------------------------------------------------------
@@ -234,7 +197,7 @@ class TemporalInpainter:
 
     def params(self) -> dict[str, Any]:
         """Parameters for the cache key."""
-        return _params_of(self)
+        return params_of(self)
 
     def inpaint(self, frames: VideoLike, masks: np.ndarray) -> InpaintResult:
         """Background video; see the class docstring.
@@ -272,19 +235,19 @@ class TemporalInpainter:
         size = self._flow_size(H, W)
         scale = W / size[0]
         largest = 0.0
-        sampled = _evenly_spaced(T, samples + 1)[1:]
+        sampled = evenly_spaced(T, samples + 1)[1:]
         # Consecutive pairs measure fast motion (small steps, easy for flow), pairs with frame 0 slow drift.
         for a, b in [(t - 1, t) for t in sampled] + [(0, t) for t in sampled]:
-            first, other = _gray_small(video[a], size), _gray_small(video[b], size)
+            first, other = gray_small(video[a], size), gray_small(video[b], size)
             valid = cv2.resize((~(masks[a] | masks[b])).astype(np.uint8), size, interpolation=cv2.INTER_NEAREST) > 0
             if valid.sum() < 64:
                 continue
             gain, offset = fit_channel_affine(other[..., None], first[..., None], valid)  # exposure changes
             other = np.clip(other * gain[0] + offset[0], 0, 255).astype(np.uint8)
-            matrix = _global_motion(first, other, valid)
+            matrix = global_motion(first, other, valid)
             if matrix is None or not self._motion_explains(first, other, valid, matrix):
                 continue
-            largest = max(largest, _corner_shift(matrix, *size) * scale)
+            largest = max(largest, corner_shift(matrix, *size) * scale)
         return largest
 
     @staticmethod
@@ -305,7 +268,7 @@ class TemporalInpainter:
     def _plate(self, video: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Clean plate ``(H, W, 3)`` float32 at the plate's exposure, ``seen (H, W)``, gains ``(T, 3, 2)``."""
         T = video.shape[0]
-        idx = _evenly_spaced(T, self.max_plate_frames)
+        idx = evenly_spaced(T, self.max_plate_frames)
         plate, seen = masked_median(video[idx], valid[idx])
         gains = self._gains(video, valid, plate, seen)
         if self.gain_correction:
@@ -399,11 +362,11 @@ class TemporalInpainter:
         size = self._flow_size(H, W)
         sx, sy = W / size[0], H / size[1]
         to_full = np.diag([sx, sy, 1.0])
-        grays = [_gray_small(f, size) for f in video]
+        grays = [gray_small(f, size) for f in video]
         valid = [cv2.resize((~m).astype(np.uint8), size, interpolation=cv2.INTER_NEAREST) > 0 for m in masks]
         out = np.tile(np.eye(3), (T, 1, 1))
         for t in range(1, T):
-            found = _global_motion(grays[t], grays[t - 1], valid[t] & valid[t - 1])
+            found = global_motion(grays[t], grays[t - 1], valid[t] & valid[t - 1])
             step = np.eye(3) if found is None else to_full @ found @ np.linalg.inv(to_full)
             out[t] = out[t - 1] @ step
         return out
@@ -442,118 +405,4 @@ class TemporalInpainter:
             camera_moving=True,
             gains=None,  # per source frame, not per output frame
             info={"method": "flow_aligned", "flow_window": self.flow_window},
-        )
-
-
-# --------------------------------------------------------------------------------------------------
-# Baseline and optional backend
-# --------------------------------------------------------------------------------------------------
-
-
-@dataclass
-class OpenCVInpainter:
-    """Per-frame ``cv2.inpaint`` (the baseline): every masked pixel is filled spatially, frame by frame.
-
-    Attributes:
-        radius: Inpainting neighbourhood radius, pixels.
-        method: ``"telea"`` or ``"ns"`` (Navier-Stokes).
-    """
-
-    radius: int = 5
-    method: str = "telea"
-
-    def params(self) -> dict[str, Any]:
-        """Parameters for the cache key."""
-        return _params_of(self)
-
-    def inpaint(self, frames: VideoLike, masks: np.ndarray) -> InpaintResult:
-        """Each frame inpainted on its own; ``never_seen`` still reports pixels masked in every frame."""
-        video = as_video(frames)
-        masks = check_masks(masks, video)
-        flag = {"telea": cv2.INPAINT_TELEA, "ns": cv2.INPAINT_NS}.get(self.method)
-        if flag is None:
-            raise BackgroundError(f"unknown cv2.inpaint method {self.method!r}; use 'telea' or 'ns'")
-        background = np.stack(
-            [
-                cv2.inpaint(np.ascontiguousarray(f), m.astype(np.uint8) * 255, self.radius, flag)
-                for f, m in zip(video, masks, strict=True)
-            ]
-        )
-        never = masks.all(axis=0)
-        return InpaintResult(
-            background=background,
-            never_seen=np.broadcast_to(never, masks.shape) & masks,
-            spatial_fill_used=bool(masks.any()),
-            info={"method": f"cv2.inpaint_{self.method}_per_frame", "spatial_fraction_mean": float(masks.mean())},
-        )
-
-
-@dataclass
-class ProPainterInpainter:
-    """ProPainter video inpainting (Zhou et al., ICCV 2023), the paper's inpainter (optional backend).
-
-    Licence: ProPainter's code and weights are under the NTU S-Lab License 1.0, **non-commercial use
-    only**; check it before using this backend. Usable only with a local ProPainter checkout holding
-    ``inference_propainter.py`` and ``weights/ProPainter.pth`` (nothing is downloaded). It is run as a
-    subprocess on PNG frames and masks; the result is read from ``<output>/<name>/frames``. Not exercised
-    by the test suite (no weights here).
-
-    Attributes:
-        repo_dir: Local ProPainter checkout.
-        fp16: Pass ``--fp16`` (half precision on GPU).
-        extra_args: Further command-line arguments for ``inference_propainter.py``.
-
-    Raises:
-        BackgroundError: On construction when the checkout or the weights are missing.
-    """
-
-    repo_dir: str | Path
-    fp16: bool = True
-    extra_args: tuple[str, ...] = ()
-
-    def __post_init__(self) -> None:
-        reason = self.unavailable_reason(self.repo_dir)
-        if reason:
-            raise BackgroundError(f"ProPainter backend unavailable: {reason}")
-
-    @staticmethod
-    def unavailable_reason(repo_dir: str | Path | None) -> str | None:
-        """Why ProPainter cannot be used, or ``None`` when it can."""
-        if repo_dir is None or not (Path(repo_dir) / "inference_propainter.py").is_file():
-            return f"{repo_dir} is not a ProPainter checkout (no inference_propainter.py)"
-        if not (Path(repo_dir) / "weights" / "ProPainter.pth").is_file():
-            return f"no weights at {Path(repo_dir) / 'weights' / 'ProPainter.pth'} (weights are never downloaded)"
-        return None
-
-    def params(self) -> dict[str, Any]:
-        """Parameters for the cache key."""
-        return _params_of(self)
-
-    def inpaint(self, frames: VideoLike, masks: np.ndarray) -> InpaintResult:
-        """Background video from ProPainter; ``never_seen`` is not known to it and reported as empty."""
-        video = as_video(frames)
-        masks = check_masks(masks, video)
-        T, H, W = masks.shape
-        with tempfile.TemporaryDirectory() as folder:
-            root = Path(folder)
-            (root / "clip").mkdir()
-            (root / "clip_mask").mkdir()
-            for t in range(T):
-                cv2.imwrite(str(root / "clip" / f"{t:05d}.png"), cv2.cvtColor(video[t], cv2.COLOR_RGB2BGR))
-                cv2.imwrite(str(root / "clip_mask" / f"{t:05d}.png"), masks[t].astype(np.uint8) * 255)
-            command = [sys.executable, "inference_propainter.py", "--video", str(root / "clip")]
-            command += ["--mask", str(root / "clip_mask"), "--output", str(root / "out"), "--save_frames"]
-            command += ["--height", str(H), "--width", str(W), *(["--fp16"] if self.fp16 else []), *self.extra_args]
-            done = subprocess.run(command, cwd=self.repo_dir, capture_output=True, text=True, check=False)
-            if done.returncode != 0:
-                raise BackgroundError(f"ProPainter failed ({done.returncode}): {done.stderr[-2000:]}")
-            files = sorted((root / "out" / "clip" / "frames").glob("*.png"))
-            if len(files) != T:
-                raise BackgroundError(f"ProPainter wrote {len(files)} frames, expected {T}")
-            background = np.stack([cv2.cvtColor(cv2.imread(str(f)), cv2.COLOR_BGR2RGB) for f in files])
-        return InpaintResult(
-            background=background,
-            never_seen=np.zeros_like(masks),
-            spatial_fill_used=False,
-            info={"method": "propainter"},
         )

@@ -19,17 +19,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from rebot_lerobot.calibrate.fit import (
-    Registration,
-    RegistrationConfig,
-    default_static_camera,
-    evaluate,
-    register,
-    twin_masks_for,
-)
+from rebot_lerobot.calibrate.config import Registration, RegistrationConfig
+from rebot_lerobot.calibrate.fit import default_static_camera, evaluate, register
+from rebot_lerobot.calibrate.quality import twin_masks_for
+from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.episode import Episode
 from rebot_lerobot.errors import RebotError
-from rebot_lerobot.twin.camera import CameraCalibration
 from rebot_lerobot.video import write_mp4
 
 OVERLAY_TILES = 6

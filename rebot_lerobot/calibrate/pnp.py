@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from rebot_lerobot.twin.camera import CameraCalibration
+from rebot_lerobot.camera import CameraCalibration
 
 NUM_PARAMS = 8
 POSE = np.array([True] * 6 + [False, False])

@@ -20,7 +20,7 @@ import cv2
 import mujoco
 import numpy as np
 
-from rebot_lerobot.twin.camera import CameraCalibration
+from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.twin.scene import ROBOT_PREFIX, Scene, SceneConfig
 
 VISIBLE_GROUPS = (0, 1, 2)

@@ -13,8 +13,8 @@ Real robot region (what the twin's silhouette is fitted to and scored against):
 3. A closing inside the foreground re-attaches specular highlights and labels cut out by the gate,
    an opening removes thin structures the twin does not have (cables), and components smaller than
    ``min_area_fraction`` of the frame are dropped.
-4. (In :mod:`rebot_lerobot.calibrate.fit`) only components that come within 10% of the image diagonal
-   of the fitted twin are kept, whole: ghosts of objects elsewhere, people, exposure changes far away.
+4. (In :func:`~rebot_lerobot.calibrate.evidence.update_region`) only components that come within 10% of the image
+   diagonal of the fitted twin are kept, whole: ghosts of objects elsewhere, people, exposure changes far away.
 
 Gripper: :func:`track_gripper` slides the twin's gripper silhouette shape (a matched filter) over the
 real robot region near the prior and moves the prior tip point by the best shift.

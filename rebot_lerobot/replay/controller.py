@@ -21,7 +21,7 @@ import numpy as np
 
 from rebot_lerobot.episode import Episode
 from rebot_lerobot.errors import RebotError
-from rebot_lerobot.twin.camera import rpy_to_matrix
+from rebot_lerobot.geometry import rpy_to_matrix
 from rebot_lerobot.twin.scene import Scene
 
 

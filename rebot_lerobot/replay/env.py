@@ -26,8 +26,10 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.episode import Episode
 from rebot_lerobot.errors import RebotError
+from rebot_lerobot.geometry import matrix_to_rpy, rpy_to_matrix
 from rebot_lerobot.replay.controller import (
     ActionExecutor,
     TrackedTrajectory,
@@ -37,7 +39,7 @@ from rebot_lerobot.replay.controller import (
 from rebot_lerobot.replay.events import GraspEvents, detect_grasp_events
 from rebot_lerobot.replay.table import table_height_from_gripper
 from rebot_lerobot.replay.validate import ReplayValidation, ValidationConfig, validate_replay
-from rebot_lerobot.twin.camera import CameraCalibration, camera_preset, matrix_to_rpy, rpy_to_matrix
+from rebot_lerobot.twin.camera import camera_preset
 from rebot_lerobot.twin.scene import CONTAINER_BODY, OBJECT_BODY, PlacedObject, Scene, SceneConfig
 
 LIFT_SUCCESS_M = 0.01

@@ -15,8 +15,9 @@ import numpy as np
 
 from rebot_lerobot.episode import Episode, Provenance
 from rebot_lerobot.frames import CallableFrames
+from rebot_lerobot.geometry import matrix_to_rpy, rpy_to_matrix
 from rebot_lerobot.sources.samples import BRIDGE_ACTION_NAMES, BRIDGE_STATE_NAMES
-from rebot_lerobot.twin.camera import camera_preset, matrix_to_rpy, rpy_to_matrix
+from rebot_lerobot.twin.camera import camera_preset
 
 
 def _segment(start: np.ndarray, stop: np.ndarray, frames: int) -> np.ndarray:

@@ -13,7 +13,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from rebot_lerobot.twin.camera import CameraCalibration
+from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.twin.scene import Scene
 
 FINGER_CLEARANCE_M = 0.003

@@ -15,12 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
+from rebot_lerobot.camera import CameraCalibration, droid_camera
 from rebot_lerobot.episode import ROBOT_TYPES, Episode, Provenance
 from rebot_lerobot.errors import EpisodeError, SourceError
 from rebot_lerobot.frames import CallableFrames, Frames
 from rebot_lerobot.sources.base import EpisodeSource
 from rebot_lerobot.sources.scenes import scene_from_extrinsics
-from rebot_lerobot.twin.camera import CameraCalibration, droid_camera
 
 ROBOT_TYPE_ALIASES: dict[str, str] = {
     "widowx": "widowx_250s",
@@ -57,7 +57,7 @@ class LeRobotKeyMap:
             ``observation.state.joint_position`` (LeRobot's DROID port).
         camera_extrinsics: Per-camera pose feature, ``{camera}`` standing for the camera name: the
             camera's pose in the robot base frame as ``[x, y, z, roll, pitch, yaw]`` (DROID's
-            convention, :func:`~rebot_lerobot.twin.camera.camera_from_pose6`); used for Franka
+            convention, :func:`~rebot_lerobot.camera.camera_from_pose6`); used for Franka
             datasets (ZED 2 intrinsics) when present and not all zeros.
         robot_type: Overrides the dataset's ``robot_type``.
     """

@@ -9,28 +9,37 @@ episode with a ``[7]`` state is a FloatList of 70 values and ``steps/observation
 BytesList of 10 JPEGs.
 
 What the streams mean differs per dataset; an :class:`RLDSPreset` says which keys are the cameras,
-state and action, and how to read a gripper closure (0 = open .. 1 = closed) from them.
+state and action, and how to read a gripper closure (0 = open .. 1 = closed) from them. This module
+holds the source and its episode builder; presets live in :mod:`rebot_lerobot.sources.rlds_presets`
+and the ``features.json`` reader in :mod:`rebot_lerobot.sources.rlds_features` (both re-exported here).
 """
 
 from __future__ import annotations
 
 import json
-import math
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import cv2
 import numpy as np
 
+from rebot_lerobot.camera import CameraCalibration, droid_camera
 from rebot_lerobot.episode import ROBOT_TYPES, Episode, Provenance
 from rebot_lerobot.errors import EpisodeError, SourceError
 from rebot_lerobot.frames import EncodedImageFrames
 from rebot_lerobot.sources.base import EpisodeSource
+from rebot_lerobot.sources.rlds_features import FeatureSpec, load_feature_specs
+from rebot_lerobot.sources.rlds_presets import (
+    GRIPPER_RAW_SLACK,
+    RLDS_PRESETS,
+    FieldColumns,
+    GripperSpec,
+    RLDSPreset,
+    get_preset,
+)
 from rebot_lerobot.sources.scenes import scene_from_extrinsics, session_from_path
 from rebot_lerobot.sources.tfrecord import FeatureValue, TFRecordReader, parse_example
-from rebot_lerobot.twin.camera import CameraCalibration, droid_camera
 
 __all__ = [
     "RLDS_PRESETS",
@@ -46,291 +55,7 @@ __all__ = [
 BLANK_PIXEL_MAX = 8
 """A frame whose brightest pixel is at most this (0..255) counts as a black padding frame (JPEG noise)."""
 
-GRIPPER_RAW_SLACK = 0.25
-"""How far a raw gripper value may fall outside [0, 1] before it is taken as a wrong key, column or scale."""
-
 _DEFAULT_FILEPATH_TEMPLATE = "{DATASET}-{SPLIT}.{FILEFORMAT}-{SHARD_X_OF_Y}"
-
-
-# --------------------------------------------------------------------------------------------------
-# Presets
-# --------------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class FieldColumns:
-    """Some columns of one per-step feature.
-
-    Attributes:
-        key: Flat RLDS key, e.g. ``"steps/observation/state"``.
-        columns: Column indices to take from the feature's ``[T, D]`` values; ``None`` takes all.
-    """
-
-    key: str
-    columns: tuple[int, ...] | None = None
-
-
-@dataclass(frozen=True)
-class GripperSpec:
-    """How to read the gripper closure (0 = open .. 1 = closed) from one column of a feature.
-
-    The result is ``clip(1 - x, 0, 1)`` if ``invert`` else ``clip(x, 0, 1)``; raw values further
-    than :data:`GRIPPER_RAW_SLACK` outside [0, 1] raise instead, because they mean the preset points
-    at the wrong column or the dataset uses another scale, which clipping would hide.
-
-    Attributes:
-        key: Flat RLDS key of the feature holding the gripper value.
-        column: Column of that feature.
-        invert: The raw value is an opening (1 = open), not a closure.
-    """
-
-    key: str
-    column: int
-    invert: bool = False
-
-
-@dataclass(frozen=True)
-class RLDSPreset:
-    """How one RLDS dataset maps onto :class:`~rebot_lerobot.episode.Episode` fields.
-
-    Attributes:
-        name: Preset name, used in messages.
-        robot_type: A key of :data:`~rebot_lerobot.episode.ROBOT_TYPES`.
-        fps: Control / frame rate in Hz.
-        cameras: RLDS image key (``"steps/observation/image_0"``) to camera name (``"image_0"``).
-            Keys absent from ``features.json`` are skipped.
-        state: Features concatenated, in order, into the ``[T, S]`` state.
-        state_names: One name per state column.
-        action: Features concatenated into the ``[T, A]`` action.
-        action_names: One name per action column.
-        gripper: Where the gripper closure comes from.
-        ee_pose: End-effector pose columns, xyz (m) + roll, pitch, yaw (rad), or ``None``.
-        joint_positions: Arm joint position columns (rad), or ``None``.
-        action_fallback: Used as the action when a key of ``action`` is absent from ``features.json``.
-        action_fallback_names: One name per ``action_fallback`` column.
-        instruction_keys: Per-step text features searched, in order, for the first non-empty instruction.
-        camera_flags: RLDS image key to an episode-level boolean saying whether that camera holds
-            real images (Bridge pads missing cameras with black frames).
-        drop_blank_cameras: Drop cameras whose frames are all black (padding) when no flag says
-            they are real.
-        file_path_key: Episode-level text with the original data file, stored in provenance.
-        camera_extrinsics: RLDS image key to an episode-level ``[x, y, z, roll, pitch, yaw]`` camera pose
-            in the robot base frame (DROID's ``episode_metadata/extrinsics_exterior_cam_<n>``); keys
-            absent from a record, or all zeros, are skipped. Read for Franka datasets (ZED 2
-            intrinsics, :func:`~rebot_lerobot.twin.camera.droid_camera`).
-    """
-
-    name: str
-    robot_type: str
-    fps: float
-    cameras: Mapping[str, str] = field(hash=False)
-    state: tuple[FieldColumns, ...]
-    state_names: tuple[str, ...]
-    action: tuple[FieldColumns, ...]
-    action_names: tuple[str, ...]
-    gripper: GripperSpec
-    ee_pose: FieldColumns | None = None
-    joint_positions: FieldColumns | None = None
-    action_fallback: tuple[FieldColumns, ...] = ()
-    action_fallback_names: tuple[str, ...] = ()
-    instruction_keys: tuple[str, ...] = ("steps/language_instruction",)
-    camera_flags: Mapping[str, str] = field(default_factory=dict, hash=False)
-    drop_blank_cameras: bool = True
-    file_path_key: str | None = "episode_metadata/file_path"
-    camera_extrinsics: Mapping[str, str] = field(default_factory=dict, hash=False)
-
-
-BRIDGE_PRESET = RLDSPreset(
-    name="bridge",
-    robot_type="widowx_250s",
-    fps=5.0,
-    cameras={f"steps/observation/image_{i}": f"image_{i}" for i in range(4)},
-    camera_flags={f"steps/observation/image_{i}": f"episode_metadata/has_image_{i}" for i in range(4)},
-    state=(FieldColumns("steps/observation/state"),),
-    state_names=("x", "y", "z", "roll", "pitch", "yaw", "gripper_open"),
-    action=(FieldColumns("steps/action"),),
-    action_names=("dx", "dy", "dz", "droll", "dpitch", "dyaw", "gripper_open_command"),
-    # BridgeData stores the gripper as an opening: state[6] is ~1.0 at the start of every episode and
-    # falls to 0.1-0.8 once the fingers close on an object, one step after the action command
-    # (action[6]) drops from 1 to 0. See tests/test_rlds.py::test_bridge_gripper_direction.
-    gripper=GripperSpec("steps/observation/state", column=6, invert=True),
-    ee_pose=FieldColumns("steps/observation/state", columns=(0, 1, 2, 3, 4, 5)),
-    joint_positions=None,
-)
-"""BridgeData V2 in the Octo / Open X-Embodiment ``bridge_dataset`` layout (WidowX 250s, 5 Hz)."""
-
-# Names match the json + mp4 DROID samples source, so both sources give the same LeRobot features.
-_DROID_JOINTS = tuple(f"joint_{i}" for i in range(1, 8))
-
-DROID_PRESET = RLDSPreset(
-    name="droid",
-    robot_type="franka_panda_robotiq_2f85",
-    fps=15.0,
-    cameras={
-        "steps/observation/exterior_image_1_left": "exterior_1_left",
-        "steps/observation/exterior_image_2_left": "exterior_2_left",
-        "steps/observation/wrist_image_left": "wrist_left",
-    },
-    state=(FieldColumns("steps/observation/joint_position"), FieldColumns("steps/observation/gripper_position")),
-    state_names=(*_DROID_JOINTS, "gripper"),
-    action=(FieldColumns("steps/action_dict/joint_position"), FieldColumns("steps/action_dict/gripper_position")),
-    action_names=(*_DROID_JOINTS, "gripper"),
-    # `steps/action` is documented as "6x joint velocities, 1x gripper position" but builders
-    # disagree on its first six columns, so its names stay generic.
-    action_fallback=(FieldColumns("steps/action"),),
-    action_fallback_names=(*(f"action_{i}" for i in range(6)), "gripper"),
-    # DROID's Robotiq position is already a closure: 0 = open, 1 = closed.
-    gripper=GripperSpec("steps/observation/gripper_position", column=0, invert=False),
-    ee_pose=FieldColumns("steps/observation/cartesian_position"),
-    joint_positions=FieldColumns("steps/observation/joint_position"),
-    instruction_keys=(
-        "steps/language_instruction",
-        "steps/language_instruction_2",
-        "steps/language_instruction_3",
-    ),
-    camera_extrinsics={
-        "steps/observation/exterior_image_1_left": "episode_metadata/extrinsics_exterior_cam_1",
-        "steps/observation/exterior_image_2_left": "episode_metadata/extrinsics_exterior_cam_2",
-    },
-)
-"""DROID in its RLDS release layout (Franka Panda + Robotiq 2F-85, 15 Hz)."""
-
-RLDS_PRESETS: dict[str, RLDSPreset] = {"bridge": BRIDGE_PRESET, "droid": DROID_PRESET}
-"""Known presets by name."""
-
-
-def get_preset(preset: str | RLDSPreset) -> RLDSPreset:
-    """Look a preset up by name (an :class:`RLDSPreset` is returned as is).
-
-    Raises:
-        SourceError: The name is unknown; the message lists the known presets.
-    """
-    if isinstance(preset, RLDSPreset):
-        return preset
-    try:
-        return RLDS_PRESETS[preset]
-    except (KeyError, TypeError):
-        raise SourceError(f"unknown RLDS preset {preset!r}; known presets: {', '.join(sorted(RLDS_PRESETS))}") from None
-
-
-# --------------------------------------------------------------------------------------------------
-# features.json
-# --------------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class FeatureSpec:
-    """One leaf of a TFDS feature tree, under its flat ``tf.train.Example`` key.
-
-    Attributes:
-        key: Flat key, e.g. ``"steps/observation/state"``.
-        kind: ``"tensor"`` (Tensor / Scalar / ClassLabel), ``"image"``, ``"text"`` or ``"other"``.
-        shape: Per-step (or per-episode) shape; ``None`` for an unknown dimension.
-        dtype: TFDS dtype name (``"float32"``, ``"uint8"``, ``"string"``, ...).
-        per_step: The feature is inside ``steps`` (one value block per step).
-        encoding: TFDS tensor encoding (``"none"``; ``"bytes"`` / ``"zlib"`` are not supported) or
-            the image format (``"jpeg"`` / ``"png"``).
-    """
-
-    key: str
-    kind: str
-    shape: tuple[int | None, ...]
-    dtype: str
-    per_step: bool
-    encoding: str = "none"
-
-    @property
-    def size(self) -> int | None:
-        """Number of scalars per step (or per episode); ``None`` if a dimension is unknown."""
-        if any(d is None for d in self.shape):
-            return None
-        return math.prod(d for d in self.shape if d is not None)
-
-    @property
-    def values_per_step(self) -> int | None:
-        """List entries each step contributes to the flat feature: 1 for an image or text, else :attr:`size`."""
-        return 1 if self.kind in ("image", "text") else self.size
-
-
-def _shape(node: dict[str, Any]) -> tuple[int | None, ...]:
-    shape = node.get("shape") or {}
-    dims = shape.get("dimensions", []) if isinstance(shape, dict) else []
-    out: list[int | None] = []
-    for dim in dims:
-        value = int(dim)
-        out.append(None if value < 0 else value)
-    return tuple(out)
-
-
-def _walk_features(node: dict[str, Any], prefix: str, per_step: bool, out: dict[str, FeatureSpec]) -> None:
-    if "featuresDict" in node:
-        children = node["featuresDict"].get("features", {})
-        for name, child in children.items():
-            _walk_features(child, f"{prefix}{name}/", per_step, out)
-        return
-    key = prefix.rstrip("/")
-    if "sequence" in node:
-        if per_step:
-            # A sequence inside `steps` would need TFDS's ragged encoding; no RLDS dataset we read has one.
-            out[key] = FeatureSpec(key, "other", (), "sequence", per_step)
-            return
-        _walk_features(node["sequence"].get("feature", {}), prefix, True, out)
-        return
-    if "tensor" in node:
-        tensor = node["tensor"]
-        out[key] = FeatureSpec(
-            key, "tensor", _shape(tensor), str(tensor.get("dtype", "?")), per_step, str(tensor.get("encoding", "none"))
-        )
-    elif "image" in node:
-        image = node["image"]
-        out[key] = FeatureSpec(
-            key,
-            "image",
-            _shape(image),
-            str(image.get("dtype", "uint8")),
-            per_step,
-            str(image.get("encodingFormat", "?")),
-        )
-    elif "text" in node:
-        out[key] = FeatureSpec(key, "text", (), "string", per_step)
-    elif "classLabel" in node:
-        out[key] = FeatureSpec(key, "tensor", (), "int64", per_step)
-    else:
-        out[key] = FeatureSpec(key, "other", (), str(node.get("pythonClassName", "?")), per_step)
-
-
-def load_feature_specs(path: str | Path) -> dict[str, FeatureSpec]:
-    """Read a TFDS ``features.json`` into flat-key feature specs.
-
-    Args:
-        path: The ``features.json`` file.
-
-    Returns:
-        Flat key (``"steps/observation/state"``) to its spec, for every leaf of the tree.
-
-    Raises:
-        SourceError: The file is missing or not a TFDS feature tree.
-    """
-    path = Path(path)
-    try:
-        tree = json.loads(path.read_text())
-    except FileNotFoundError as exc:
-        raise SourceError(f"{path}: missing; a TFDS version folder needs features.json") from exc
-    except (OSError, json.JSONDecodeError) as exc:
-        raise SourceError(f"{path}: cannot read features: {exc}") from exc
-    specs: dict[str, FeatureSpec] = {}
-    try:
-        _walk_features(tree, "", False, specs)
-    except (AttributeError, TypeError, ValueError) as exc:
-        raise SourceError(f"{path}: not a TFDS feature tree: {exc}") from exc
-    if not specs:
-        raise SourceError(f"{path}: no features found")
-    return specs
-
-
-# --------------------------------------------------------------------------------------------------
-# The source
-# --------------------------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)

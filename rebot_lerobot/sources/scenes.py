@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.errors import SourceError
-from rebot_lerobot.twin.camera import CameraCalibration
 
 SESSION_FOLDER = re.compile(r"^\d{4}-\d{2}-\d{2}_\d{2}-\d{2}-\d{2}$")
 """A Bridge V2 collection session folder: its start time, ``YYYY-MM-DD_HH-MM-SS``."""

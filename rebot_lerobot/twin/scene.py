@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from rebot_lerobot.twin.camera import CameraCalibration
+from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.twin.robots import RobotSpec, robot_spec
 
 OPENCV_TO_MUJOCO_CAMERA = np.diag([1.0, -1.0, -1.0])

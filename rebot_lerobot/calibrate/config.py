@@ -1,0 +1,176 @@
+"""Registration parameters and result: :class:`RegistrationConfig`, :class:`Registration`, per-robot defaults."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from rebot_lerobot.calibrate.track import GripperTrack, RegionConfig, TrackerConfig
+from rebot_lerobot.camera import CameraCalibration
+
+ROBOT_REGION_DESCRIPTION = (
+    "moving foreground (temporal median in Lab leaving out the twin dilated by 4% of the diagonal, "
+    "exposure matched, dE hysteresis 10/20) gated by the robot's appearance "
+    "(WidowX: L* <= 25 and chroma <= 16; Panda: chroma <= 16), closed inside the foreground, opened "
+    "(thin cables removed), connected components within 10% of the image diagonal of the fitted twin kept whole; "
+    "WidowX: then refined by GrabCut in a band of 3% of the diagonal around the twin (motion evidence and "
+    "robot-coloured twin pixels start as probable robot). IoU is reported over all pixels and over observable "
+    "pixels (leaving out where the robot-free background has the robot's colour: black on black, and "
+    "where the twin stays in at least 90% of the frames: robot parts that never move are not moving foreground)"
+)
+
+REFINE_ROBOTS = ("widowx_250s",)
+"""Robots whose real region is refined by colour by default (see ``RegistrationConfig.refine_region``).
+On the shared DROID episodes it made IoU worse: ep0 exterior_1 0.36 -> 0.19, ep5 exterior_2 0.70 -> 0.45."""
+
+KNOWN_INTRINSICS_ROBOTS = ("franka_panda_robotiq_2f85",)
+"""Robots whose datasets' cameras have known intrinsics, so the focal length is held by default
+(``RegistrationConfig.fit_focal=None``): DROID's ZED 2 (:func:`~rebot_lerobot.camera.zed2_intrinsics`).
+On the synthetic DROID view (``benchmarks/registration_synthetic.py``) the free focal trades against
+the distance (0.18 m, 7.5 deg off, fx 200 against 131); held, the search lands 1.1 cm and 1.7 deg off."""
+
+DEFAULT_PRESETS: dict[str, str | None] = {"widowx_250s": "simplerenv_bridge", "franka_panda_robotiq_2f85": None}
+"""Initial camera per robot type; None = global search (DROID's exterior cameras move between scenes)."""
+
+
+@dataclass(frozen=True)
+class RegistrationConfig:
+    """Parameters of a registration.
+
+    Attributes:
+        levels: Long sides (pixels) of the coarse-to-fine silhouette levels.
+        evals: Nelder-Mead evaluations per level.
+        loss_frames: Frames in the silhouette loss (evenly spaced over frames with robot pixels).
+        search_frames: Of those, the frames that score a global search's candidates.
+        max_frames: Frames read per episode (evenly spaced) when it is longer.
+        fit_focal: Fit the focal length; False holds the initial camera's focal and pixel aspect
+            everywhere (the global search tries only its focal guess); None = hold them for robots whose
+            cameras have known intrinsics (:data:`KNOWN_INTRINSICS_ROBOTS`), fit them otherwise.
+        fit_aspect: Fit fy/fx as well (when the focal is fitted); None = only when the initial camera
+            came from a global search.
+        time_offsets: Video-to-state offsets tried (frames); empty = assume 0.
+        offset_candidates: The best this many offsets (scored with the camera fitted at offset 0) are
+            each fitted briefly at the coarsest level to choose one by: the camera fitted at 0 absorbs
+            part of a real offset (the synthetic test video, one frame late, scored 0 best when fitted jointly
+            over two episodes with 5 loss frames each).
+        tip_offset_sigma_m: Prior sigma of the tip point's correction (the ``ee_offset_m``).
+        search_focal_factors: Focal factors tried by the global search around its focal guess (when the
+            focal is fitted).
+        min_iou: ``confident`` needs at least this silhouette IoU.
+        max_reprojection_fraction: ... and at most this median reprojection error, as a fraction of the
+            image diagonal (0.0125: 10 px at 640x480, 4.7 px at 320x192).
+        min_tracked_fraction: ... and the tip tracked in at least this fraction of the frames.
+        region: Real robot region parameters.
+        tracker: Gripper tracker parameters.
+        near_fraction: Components of the gated foreground farther than this fraction of the image
+            diagonal from the twin are not robot (ghosts of moved objects, people, exposure changes).
+        exclude_fraction: The background model leaves out the twin dilated by this fraction of the
+            image diagonal (else it holds the robot wherever the robot stays most of the time).
+        subframe_step: After the whole-frame search, offsets this far either side are tried.
+        refine_region: Refine the real region by colour
+            (:func:`~rebot_lerobot.calibrate.track.refine_robot_region`) at the finest level and before
+            the quality figures; None = for robots with a distinctive colour only
+            (:data:`REFINE_ROBOTS`: the black WidowX; the white-and-black Panda on white tables is not).
+        refine_band_fraction: Half width of that refinement's band around the twin (diagonal fraction).
+        static_fraction: Pixels the twin covers in at least this fraction of the frames are left out
+            of the silhouette loss and of the observable IoU: the real region is moving foreground, which
+            cannot see robot parts that never move (a DROID camera's view of the Panda's base and
+            shoulder). Scored there, IoU prefers a farther camera that shrinks the twin onto the moving
+            links (synthetic DROID view, focal held: 4.5 cm / 6.8 deg off with them scored, 1.1 cm /
+            1.7 deg without). None scores every pixel.
+    """
+
+    levels: tuple[int, ...] = (80, 160, 320)
+    evals: tuple[int, ...] = (350, 300, 300)
+    loss_frames: int = 30
+    search_frames: int = 12
+    max_frames: int = 160
+    fit_focal: bool | None = None
+    fit_aspect: bool | None = None
+    time_offsets: tuple[float, ...] = (-2.0, -1.5, -1.0, -0.5, 0.0, 0.5, 1.0, 1.5, 2.0)
+    offset_candidates: int = 3
+    tip_offset_sigma_m: float = 0.01
+    search_focal_factors: tuple[float, ...] = (0.85, 1.15)
+    min_iou: float = 0.75
+    max_reprojection_fraction: float = 0.0125
+    min_tracked_fraction: float = 0.25
+    region: RegionConfig = field(default_factory=RegionConfig)
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    near_fraction: float = 0.1
+    exclude_fraction: float = 0.04
+    subframe_step: float = 0.25
+    refine_region: bool | None = None
+    refine_band_fraction: float = 0.03
+    static_fraction: float | None = 0.9
+
+    def params(self) -> dict[str, object]:
+        return asdict(self)
+
+
+@dataclass
+class Registration:
+    """A registration result.
+
+    Attributes:
+        calibration: The fitted camera, at the source resolution, ``extra`` holding ``ee_offset_m``,
+            ``time_offset_frames``, ``silhouette_iou``, ``reprojection_px_median``, ``confident``,
+            ``method``, ``init`` and more (see :func:`~rebot_lerobot.calibrate.fit.register`).
+        initial: The initial camera.
+        silhouette_iou: IoU of the twin's rendered robot mask and the real robot region, over all frames.
+        reprojection_px_median: Median tip reprojection error over tracked frames, pixels.
+        initial_iou: The same IoU for the initial camera (tip offset 0, time offset 0).
+        initial_reprojection_px_median: Tip reprojection error of the initial camera.
+        confident: Whether every quality threshold passed.
+        reasons: Why it is not confident (empty when it is).
+        seconds: Wall time of the registration.
+        episodes: Ids of the registered episodes.
+        per_episode: Per-episode quality figures (IoU, reprojection, tracked frames).
+        frames: Per episode, the indices of the frames used (a subsample of long episodes).
+        twin_masks: Per episode, ``(T, H, W)`` bool rendered twin masks of the final camera (absent
+            when loaded from the cache).
+        region_masks: Per episode, the real robot region (absent when loaded from the cache).
+        tracks: Per episode, the tracked tip with the final camera as prior.
+        projected_tip: Per episode, ``(T, 2)`` the fitted tip point projected by the final camera.
+    """
+
+    calibration: CameraCalibration
+    initial: CameraCalibration
+    silhouette_iou: float
+    reprojection_px_median: float
+    initial_iou: float
+    initial_reprojection_px_median: float
+    confident: bool
+    reasons: list[str]
+    seconds: float
+    episodes: list[str]
+    per_episode: list[dict[str, object]] = field(default_factory=list)
+    frames: list[np.ndarray] = field(default_factory=list)
+    twin_masks: list[np.ndarray] = field(default_factory=list)
+    region_masks: list[np.ndarray] = field(default_factory=list)
+    tracks: list[GripperTrack] = field(default_factory=list)
+    projected_tip: list[np.ndarray] = field(default_factory=list)
+    cached: bool = False
+
+    def summary(self) -> dict[str, object]:
+        """The quality figures as a JSON-serialisable dict."""
+        return {
+            "episodes": self.episodes,
+            "silhouette_iou": round(self.silhouette_iou, 4),
+            "silhouette_iou_observable": self.calibration.extra.get("silhouette_iou_observable"),
+            "reprojection_px_median": round(self.reprojection_px_median, 2),
+            "initial_iou": round(self.initial_iou, 4),
+            "initial_iou_observable": self.calibration.extra.get("initial_silhouette_iou_observable"),
+            "initial_reprojection_px_median": round(self.initial_reprojection_px_median, 2),
+            "confident": self.confident,
+            "reasons": self.reasons,
+            "seconds": round(self.seconds, 1),
+            "time_offset_frames": self.calibration.extra.get("time_offset_frames"),
+            "ee_offset_m": self.calibration.extra.get("ee_offset_m"),
+            "cached": self.cached,
+        }
+
+
+def refines(config: RegistrationConfig, robot_type: str) -> bool:
+    """Whether the real region is refined by colour: ``config.refine_region``, else :data:`REFINE_ROBOTS`."""
+    return config.refine_region if config.refine_region is not None else robot_type in REFINE_ROBOTS

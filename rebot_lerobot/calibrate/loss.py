@@ -1,0 +1,119 @@
+"""The silhouette objective and its minimisation: ``1 - soft IoU`` of twin and real region, Nelder-Mead."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from rebot_lerobot.calibrate.pnp import CameraModel, nelder_mead
+from rebot_lerobot.calibrate.silhouette import PosedRobot, rasterize
+
+
+def _level_size(width: int, height: int, long_side: int) -> tuple[int, int]:
+    scale = min(1.0, long_side / max(width, height))
+    return max(8, round(width * scale)), max(8, round(height * scale))
+
+
+class SilhouetteLoss:
+    """``1 - soft IoU`` between the twin's silhouettes and the real regions, at one resolution."""
+
+    def __init__(
+        self,
+        model: CameraModel,
+        posed: list[PosedRobot],
+        regions: list[np.ndarray],
+        long_side: int,
+        supersample: int = 2,
+        static_fraction: float | None = None,
+    ) -> None:
+        self.model = model
+        self.static_fraction = static_fraction
+        self.posed = posed
+        W, H = model.base.width, model.base.height
+        self.width, self.height = _level_size(W, H, long_side)
+        self.scale = np.diag([self.width / W, self.height / H, 1.0])
+        self.ss = supersample
+        self.targets = [
+            np.stack(
+                [cv2.resize(m.astype(np.float32), (self.width, self.height), interpolation=cv2.INTER_AREA) for m in r]
+            )
+            for r in regions
+        ]
+
+    def rebased(self, model: CameraModel) -> SilhouetteLoss:
+        """The same loss (same frames, size and targets) around another base camera of the same size."""
+        other = SilhouetteLoss.__new__(SilhouetteLoss)
+        other.__dict__.update(self.__dict__)
+        other.model = model
+        return other
+
+    def masks(self, x: np.ndarray) -> list[np.ndarray]:
+        """Soft twin masks ``(F, h, w)`` float per episode."""
+        K, T = self.model.matrices(x)
+        ss = self.ss
+        K_level = np.diag([ss, ss, 1.0]) @ self.scale @ K
+        K_level[0, 2] += (ss - 1) / 2  # supersampled pixel centres
+        K_level[1, 2] += (ss - 1) / 2
+        out = []
+        for posed in self.posed:
+            hard = rasterize(posed, K_level, T, self.width * ss, self.height * ss)
+            if ss == 1:
+                out.append(hard.astype(np.float32))
+                continue
+            size = (self.width, self.height)
+            # Area downsampling of the supersampled raster: fractional coverage per pixel.
+            coverage = [cv2.resize(m.view(np.uint8) * 255, size, interpolation=cv2.INTER_AREA) for m in hard]
+            out.append(np.stack(coverage).astype(np.float32) * (1.0 / 255.0))
+        return out
+
+    def __call__(self, x: np.ndarray) -> float:
+        inter = union = 0.0
+        for mask, target in zip(self.masks(x), self.targets, strict=True):
+            # Summed over frames first: the (h, w) sums are cheap to mask on this hot path.
+            moving = twin_moves(mask, self.static_fraction)
+            inter += float(np.minimum(mask, target).sum(axis=0)[moving].sum())
+            union += float(np.maximum(mask, target).sum(axis=0)[moving].sum())
+        return 1.0 - inter / max(union, 1.0)
+
+
+def twin_moves(masks: np.ndarray, static_fraction: float | None) -> np.ndarray:
+    """``(H, W)`` bool: pixels the twin's masks ``(T, H, W)`` (bool or soft) cover in fewer than
+    ``static_fraction`` of the frames, where moving foreground can see the robot (all True for None)."""
+    if static_fraction is None or len(masks) < 2:
+        return np.ones(masks.shape[1:], dtype=bool)
+    return masks.mean(axis=0) < static_fraction
+
+
+def simplex_steps(model: CameraModel, target: np.ndarray, free: np.ndarray, scale: float = 1.0) -> np.ndarray:
+    """Nelder-Mead's initial steps of the ``free`` parameters, times ``scale``: rotation 0.03 rad, camera
+    centre 3% of its distance (m) to ``target``, log focal 0.06, log aspect 0.03."""
+    distance = model.distance_scale(target)
+    step = np.array([0.03, 0.03, 0.03, 0.03 * distance, 0.03 * distance, 0.03 * distance, 0.06, 0.03]) * scale
+    return step[free]
+
+
+def refine_camera(
+    loss: SilhouetteLoss, x0: np.ndarray, free: np.ndarray, steps: np.ndarray, evals: int, restarts: int = 2
+) -> tuple[np.ndarray, float]:
+    """Nelder-Mead over the free parameters, restarted from the best point with a smaller simplex."""
+    x_best = x0.copy()
+    f_best = loss(x_best)
+    budget = evals
+    for attempt in range(restarts + 1):
+        if budget <= 2 * free.sum() + 2:
+            break
+
+        def objective(theta: np.ndarray, base: np.ndarray = x_best) -> float:
+            x = base.copy()
+            x[free] = theta
+            return loss(x)
+
+        theta, value, used = nelder_mead(
+            objective, x_best[free], steps * (0.5**attempt), max_evals=max(budget // (restarts + 1 - attempt), 20)
+        )
+        budget -= used
+        if value < f_best:
+            x_best = x_best.copy()
+            x_best[free] = theta
+            f_best = value
+    return x_best, f_best

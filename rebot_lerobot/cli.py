@@ -1,0 +1,49 @@
+"""Command-line flags derived from a dataclass config, so each option is written once, on its field.
+
+Every field becomes ``--field-name`` (underscores to dashes) with the help and choices of its
+``metadata``; ``bool`` fields become switches, ``int`` / ``float`` fields are converted, lists are
+given comma-separated (the config splits them). Fields with ``metadata["cli"] = False`` get no flag.
+A flag not given is ``None``, so a config file's value stays unless the command line overrides it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import types
+import typing
+
+
+def _base_type(annotation: object) -> object:
+    """``int`` for ``int | None``; the annotation itself otherwise."""
+    if typing.get_origin(annotation) not in (typing.Union, types.UnionType):
+        return annotation
+    args = [a for a in typing.get_args(annotation) if a is not type(None)]
+    return args[0] if len(args) == 1 else annotation
+
+
+def cli_fields(config_cls: type) -> list[dataclasses.Field]:
+    """The fields of ``config_cls`` that have a flag."""
+    return [f for f in dataclasses.fields(config_cls) if f.metadata.get("cli", True)]
+
+
+def add_config_arguments(parser: argparse.ArgumentParser, config_cls: type) -> None:
+    """Add one flag per field of the dataclass ``config_cls`` to ``parser``."""
+    hints = typing.get_type_hints(config_cls)
+    for f in cli_fields(config_cls):
+        flag = "--" + f.name.replace("_", "-")
+        kind = _base_type(hints[f.name])
+        kwargs: dict[str, object] = {"dest": f.name, "default": None, "help": f.metadata.get("help", "")}
+        if kind is bool:
+            kwargs["action"] = "store_true"
+        else:
+            if kind in (int, float):
+                kwargs["type"] = kind
+            if "choices" in f.metadata:
+                kwargs["choices"] = f.metadata["choices"]
+        parser.add_argument(flag, **kwargs)  # type: ignore[arg-type]
+
+
+def config_overrides(args: argparse.Namespace, config_cls: type) -> dict[str, object]:
+    """The values of the flags of ``config_cls`` in ``args`` (``None`` where not given)."""
+    return {f.name: getattr(args, f.name) for f in cli_fields(config_cls)}

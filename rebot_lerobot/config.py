@@ -1,0 +1,139 @@
+"""`SynthConfig`: everything a synthesis run needs, and the one place each of its options is defined.
+
+``python -m rebot_lerobot.push`` derives its flags from these fields (:mod:`rebot_lerobot.cli`): a
+field's ``metadata`` holds its help text and, where needed, its flag spelling and choices, so a new
+option is added here and nowhere else. A YAML or JSON file with the same fields works too
+(:meth:`SynthConfig.from_file`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import MISSING, dataclass, field
+from pathlib import Path
+
+from rebot_lerobot.errors import RebotError, SourceError
+
+MODES = ("new", "overwrite", "resume")
+TRACKING = ("state", "action")
+BACKGROUNDS = ("inpaint", "none")
+PRESETS = ("bridge", "droid")
+
+
+class PipelineError(RebotError, RuntimeError):
+    """A synthesis run cannot go on (bad configuration, nothing accepted)."""
+
+
+def option(default: object = None, help: str = "", **cli: object) -> object:
+    """A config field with its command-line help; ``cli`` may give ``choices`` or ``cli=False``.
+
+    ``default=MISSING`` makes the field required.
+    """
+    if default is MISSING:
+        return field(metadata={"help": help, **cli})
+    if isinstance(default, list):
+        return field(default_factory=lambda: list(default), metadata={"help": help, **cli})
+    return field(default=default, metadata={"help": help, **cli})
+
+
+@dataclass
+class SynthConfig:
+    """Everything a synthesis run needs; ``python -m rebot_lerobot.push`` fills it from flags or a file.
+
+    Each field's help (``metadata["help"]``) says what it means; ``python -m rebot_lerobot.push --help``
+    prints them. Options that change the output are listed by :meth:`run_info`.
+    """
+
+    source: str = option(MISSING, help="Hub repo id, LeRobot folder, RLDS folder or sample folder")
+    objects: list[str] = option(MISSING, help="comma-separated new objects: carrot,green_cube,cube:0.03,mesh.obj@0.1")
+    out: str = option(MISSING, help="output dataset folder")
+    containers: list[str] = option([], help="comma-separated containers placed at the release point (cycled)")
+    per_episode: int = option(1, help="synthetic variants per source episode (default 1)")
+    episodes: str | None = option(help="source episode selection, e.g. 0:10 (default all)")
+    preset: str | None = option(help="layout of RLDS / sample sources (guessed from the path)", choices=PRESETS)
+    repo_id: str | None = option(help="dataset repo id (default local/<out name>)")
+    push: bool = option(False, help="upload to the Hub when done")
+    private: bool = option(False, help="private Hub repo")
+    workers: int = option(1, help="local worker processes (default 1); episodes are independent")
+    mode: str = option("new", help="new, overwrite or resume (flags --overwrite / --resume)", cli=False)
+    seed: int = option(0, help="base seed (default 0); each variant's seed derives from it, the episode and k")
+    report: str | None = option(help="write an HTML report to this folder")
+    tracking: str = option(
+        "state", help="twin follows the recorded states (default: aligned with the video) or integrates the "
+        "actions, as a policy would", choices=TRACKING,
+    )  # fmt: skip
+    background: str = option(
+        "inpaint", help="real background: inpaint (remove robot and object, default) or none (debugging)",
+        choices=BACKGROUNDS,
+    )  # fmt: skip
+    background_cache: str | None = option(help="cache folder for registrations and backgrounds "
+                                          "(default <out>.rebot-cache)")  # fmt: skip
+    calibration: str | None = option(
+        "auto", help="'auto' (default: register each camera the source does not calibrate, cached; only "
+        "confident fits are used), 'preset' (the episode's own calibration, else the robot's preset camera, no "
+        "registration) or a folder of camera.json from rebot_lerobot.calibrate",
+    )  # fmt: skip
+    scenes: str = option(
+        "auto", help="which episodes share a scene, fitted once jointly with --calibration auto: 'auto' "
+        "(default: what the dataset records), 'none', or a JSON file {\"scene\": [episode indices]}",
+    )  # fmt: skip
+    allow_guess_cameras: bool = option(
+        False, help="composite with cameras that are only generic guesses (DROID presets); default: reject "
+        "those episodes ('uncalibrated camera'), since the sim robot would not sit on the real one",
+    )  # fmt: skip
+    keep_uncomposited: bool = option(
+        False, help="keep cameras that cannot be composited (e.g. wrist) with their real frames; by default "
+        "they are left out, since they would still show the original object",
+    )  # fmt: skip
+    shadow_strength: float = option(0.25, help="contact shadow darkness, 0 = off (default 0.25)")
+    appearance_match: bool = option(False, help="match the sim layer's colours to the real robot's")
+    vcodec: str = option("libsvtav1", help="video codec (default libsvtav1)")
+    crf: int | None = option(help="video quality (default: lerobot's, lower for small frames)")
+
+    def __post_init__(self) -> None:
+        if isinstance(self.objects, str):
+            self.objects = [o.strip() for o in self.objects.split(",") if o.strip()]
+        if isinstance(self.containers, str):
+            self.containers = [c.strip() for c in self.containers.split(",") if c.strip()]
+        if not self.objects:
+            raise PipelineError("no objects given: pass --objects carrot,green_cube,...")
+        if self.per_episode < 1:
+            raise PipelineError(f"per_episode must be >= 1, got {self.per_episode}")
+        if self.workers < 1:
+            raise PipelineError(f"workers must be >= 1, got {self.workers}")
+        for name, value, allowed in (("mode", self.mode, MODES), ("tracking", self.tracking, TRACKING),
+                                     ("background", self.background, BACKGROUNDS)):  # fmt: skip
+            if value not in allowed:
+                raise PipelineError(f"{name} must be one of {allowed}, got {value!r}")
+        if self.scenes not in ("auto", "none"):
+            from rebot_lerobot.sources.scenes import read_scene_file
+
+            try:
+                read_scene_file(self.scenes)
+            except SourceError as exc:
+                raise PipelineError(f"scenes must be auto, none or a scene file: {exc}") from exc
+
+    @classmethod
+    def from_file(cls, path: str | Path, **overrides: object) -> SynthConfig:
+        """Load a YAML or JSON file holding the same fields, then apply ``overrides``."""
+        import yaml
+
+        path = Path(path)
+        try:
+            data = yaml.safe_load(path.read_text()) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            raise PipelineError(f"cannot read config {path}: {exc}") from exc
+        unknown = set(data) - set(cls.__dataclass_fields__)
+        if unknown:
+            raise PipelineError(f"config {path}: unknown field(s) {sorted(unknown)}")
+        return cls(**{**data, **{k: v for k, v in overrides.items() if v is not None}})
+
+    @property
+    def cache_root(self) -> Path:
+        """Where registrations and backgrounds are cached: ``background_cache``, else ``<out>.rebot-cache``."""
+        return Path(self.background_cache) if self.background_cache else Path(self.out + ".rebot-cache")
+
+    def run_info(self) -> dict[str, object]:
+        """What defines the run's output (resume refuses a staging folder made with other values)."""
+        keys = ("source", "objects", "containers", "per_episode", "episodes", "seed", "tracking", "background",
+                "calibration", "scenes", "allow_guess_cameras")  # fmt: skip
+        return {k: getattr(self, k) for k in keys}
