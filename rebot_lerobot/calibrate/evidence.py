@@ -129,17 +129,6 @@ def track_twin_gripper(
     return track_gripper(region, gripper, robot, prior, config)
 
 
-def _near_twin(
-    model: CameraModel, x: np.ndarray, posed: PosedRobot, region_raw: np.ndarray, fraction: float
-) -> np.ndarray:
-    """The region's components within ``fraction`` of the image diagonal of the twin at camera ``x``."""
-    K, T = model.matrices(x)
-    H, W = region_raw.shape[1:]
-    twin = rasterize(posed, K, T, W, H)
-    distance = fraction * float(np.hypot(H, W))
-    return np.stack([keep_components_near(r, m, distance) for r, m in zip(region_raw, twin, strict=True)])
-
-
 def posed_at(silhouette: RobotSilhouette, data: EpisodeData, frames: np.ndarray, shift: float) -> PosedRobot:
     """The twin posed at video frames ``frames`` (indices into ``data.frames``) shifted by ``shift`` frames."""
     times = data.frames[frames].astype(np.float64) + shift
