@@ -13,6 +13,8 @@ from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.replay.twin_render import render_robot_twin
 from rebot_lerobot.sources.lerobot import LeRobotSource
 
+pytestmark = [pytest.mark.robot_models, pytest.mark.slow]
+
 
 def test_registered_time_offset_moves_the_removal_masks_and_track() -> None:
     """Video frame t shows the robot of state t + offset: its removal mask covers both neighbours."""
