@@ -41,10 +41,10 @@ import cv2
 import numpy as np
 
 from rebot_lerobot.background import InpaintResult, MovingForegroundSegmenter, OpenCVInpainter, TemporalInpainter
-from rebot_lerobot.background.__main__ import debug_strip
 from rebot_lerobot.background.arrays import fit_channel_affine
 from rebot_lerobot.background.masks import disk
 from rebot_lerobot.background.object_point import grabcut_from_point
+from rebot_lerobot.background.outputs import debug_strip
 from rebot_lerobot.frames import VideoFileFrames
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"

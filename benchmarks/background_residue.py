@@ -24,10 +24,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from rebot_lerobot.background.__main__ import debug_strip
 from rebot_lerobot.background.cache import BackgroundStage
 from rebot_lerobot.background.episode import background_hints
 from rebot_lerobot.background.moving import MovingForegroundSegmenter
+from rebot_lerobot.background.outputs import debug_strip
 from rebot_lerobot.background.segment import SegmentHints
 from rebot_lerobot.background.twin_guided import TwinGuidedSegmenter
 from rebot_lerobot.calibrate.cameras import resolve_cameras

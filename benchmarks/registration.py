@@ -30,7 +30,8 @@ import cv2
 import numpy as np
 
 from rebot_lerobot.calibrate import CalibrationError, RegistrationConfig, register
-from rebot_lerobot.calibrate.__main__ import FOCAL_CHOICES, overlay_frames, tile
+from rebot_lerobot.calibrate.config import FOCAL_CHOICES
+from rebot_lerobot.calibrate.overlay import overlay_frames, tile
 from rebot_lerobot.sources.samples import SamplesSource
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"

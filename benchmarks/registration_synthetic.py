@@ -29,7 +29,7 @@ import cv2
 import numpy as np
 
 from rebot_lerobot.calibrate import RegionConfig, RegistrationConfig, RobotSilhouette, register, render_robot
-from rebot_lerobot.calibrate.__main__ import FOCAL_CHOICES
+from rebot_lerobot.calibrate.config import FOCAL_CHOICES
 from rebot_lerobot.camera import CameraCalibration, zed2_intrinsics
 from rebot_lerobot.frames import ArrayFrames
 from rebot_lerobot.replay.controller import track_states

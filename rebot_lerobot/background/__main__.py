@@ -27,26 +27,19 @@ Exit codes: 0 done; 1 bad input (missing path, corrupt video, unknown camera) or
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
 
-import cv2
 import numpy as np
 
-from rebot_lerobot.background import BackgroundError
 from rebot_lerobot.background.cache import BackgroundCache, BackgroundStage
-from rebot_lerobot.background.segment import SegmentHints
+from rebot_lerobot.background.episode import twin_guidance
+from rebot_lerobot.background.outputs import write_outputs
 from rebot_lerobot.background.twin_guided import TwinGuidedSegmenter
 from rebot_lerobot.episode import Episode
 from rebot_lerobot.errors import RebotError, SourceError
 from rebot_lerobot.frames import VideoFileFrames
-from rebot_lerobot.video import write_mp4
-
-STRIP_FRAMES = 5
-STRIP_TILE_WIDTH = 320
-"""Width in pixels of one tile of the debug strip (frames are downscaled to it)."""
 
 
 def load_frames(source: Path, episode: int, camera: str | None) -> tuple[np.ndarray, float, str, str, Episode | None]:
@@ -84,69 +77,6 @@ def load_frames(source: Path, episode: int, camera: str | None) -> tuple[np.ndar
             raise SourceError(f"camera {camera!r} not in {source}; cameras: {', '.join(loaded.cameras)}")
         return np.stack(list(loaded.cameras[key])), float(loaded.fps), loaded.episode_id, key, loaded
     raise SourceError(f"source not found: {source} is neither a video file nor a LeRobot dataset folder")
-
-
-def twin_guidance(
-    episode: Episode, camera: str, calibration: str | None, cache_dir: Path | None = None
-) -> SegmentHints | None:
-    """Segmentation hints from the robot-only twin for one camera, or None when it has no calibration."""
-    from rebot_lerobot.background.episode import background_hints
-    from rebot_lerobot.calibrate.cameras import resolve_cameras
-    from rebot_lerobot.replay.twin_render import render_robot_twin
-
-    cameras = resolve_cameras(episode, calibration, cache_dir)
-    if camera not in cameras:
-        return None
-    twin = render_robot_twin(episode, {camera: cameras[camera]}, "state")
-    return background_hints(cameras[camera], twin, camera)
-
-
-def overlay(frame: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """``frame`` with ``mask`` tinted red and outlined (for eyes, not for data)."""
-    out = frame.copy()
-    tint = np.array([255, 0, 0], dtype=np.float32)
-    out[mask] = (0.5 * out[mask].astype(np.float32) + 0.5 * tint).astype(np.uint8)
-    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    cv2.drawContours(out, contours, -1, (255, 255, 0), 1)
-    return out
-
-
-def debug_strip(video: np.ndarray, masks: np.ndarray, background: np.ndarray, count: int = STRIP_FRAMES) -> np.ndarray:
-    """RGB image: one row per evenly spaced frame, original | mask overlay | background, frame index drawn."""
-    T, H, W = masks.shape
-    scale = min(1.0, STRIP_TILE_WIDTH / W)
-    size = (max(1, round(W * scale)), max(1, round(H * scale)))
-    rows = []
-    for t in np.unique(np.linspace(0, T - 1, count).round().astype(int)):
-        tiles = [video[t], overlay(video[t], masks[t]), background[t]]
-        row = np.concatenate([cv2.resize(tile, size, interpolation=cv2.INTER_AREA) for tile in tiles], axis=1)
-        cv2.putText(row, f"t={t}", (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 0), 1, cv2.LINE_AA)
-        rows.append(row)
-    return np.concatenate(rows, axis=0)
-
-
-def write_pngs(folder: Path, images: np.ndarray, rgb: bool) -> None:
-    """``folder/%05d.png`` for each image (RGB ``(H, W, 3)`` or gray ``(H, W)`` uint8)."""
-    folder.mkdir(parents=True, exist_ok=True)
-    for t, image in enumerate(images):
-        data = cv2.cvtColor(image, cv2.COLOR_RGB2BGR) if rgb else image
-        if not cv2.imwrite(str(folder / f"{t:05d}.png"), data):
-            raise BackgroundError(f"cannot write {folder / f'{t:05d}.png'}")
-
-
-def write_outputs(
-    out: Path, video: np.ndarray, background: np.ndarray, masks: np.ndarray, meta: dict, fps: float
-) -> None:
-    """All CLI outputs into ``out`` (see the module docstring)."""
-    out.mkdir(parents=True, exist_ok=True)
-    start = time.perf_counter()
-    write_mp4(out / "background.mp4", background, fps)
-    write_pngs(out / "background", background, rgb=True)
-    write_pngs(out / "masks", masks.astype(np.uint8) * 255, rgb=False)
-    strip = debug_strip(video, masks, background)
-    cv2.imwrite(str(out / "debug_strip.png"), cv2.cvtColor(strip, cv2.COLOR_RGB2BGR))
-    meta["timings"]["write_s"] = round(time.perf_counter() - start, 4)
-    (out / "meta.json").write_text(json.dumps(meta, indent=2))
 
 
 def build_parser() -> argparse.ArgumentParser:

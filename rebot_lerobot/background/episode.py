@@ -14,10 +14,11 @@ import numpy as np
 from rebot_lerobot.background.cache import BackgroundCache, BackgroundStage
 from rebot_lerobot.background.segment import SegmentHints
 from rebot_lerobot.background.twin_guided import TwinGuidedSegmenter
+from rebot_lerobot.calibrate.cameras import resolve_cameras
 from rebot_lerobot.calibrate.evidence import interpolate_rows
 from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.episode import Episode
-from rebot_lerobot.replay.twin_render import TwinRender
+from rebot_lerobot.replay.twin_render import TwinRender, render_robot_twin
 
 
 def masks_at_video_times(masks: np.ndarray, time_offset_frames: float) -> np.ndarray:
@@ -92,3 +93,14 @@ def compute_backgrounds(
         name: stage.run(frames, episode.episode_id, name, background_hints(cameras[name], twin, name)).background
         for name, frames in real.items()
     }
+
+
+def twin_guidance(
+    episode: Episode, camera: str, calibration: str | None, cache_dir: Path | None = None
+) -> SegmentHints | None:
+    """Segmentation hints from the robot-only twin for one camera, or None when it has no calibration."""
+    cameras = resolve_cameras(episode, calibration, cache_dir)
+    if camera not in cameras:
+        return None
+    twin = render_robot_twin(episode, {camera: cameras[camera]}, "state")
+    return background_hints(cameras[camera], twin, camera)

@@ -174,3 +174,7 @@ class Registration:
 def refines(config: RegistrationConfig, robot_type: str) -> bool:
     """Whether the real region is refined by colour: ``config.refine_region``, else :data:`REFINE_ROBOTS`."""
     return config.refine_region if config.refine_region is not None else robot_type in REFINE_ROBOTS
+
+
+FOCAL_CHOICES: dict[str, bool | None] = {"auto": None, "fit": True, "hold": False}
+"""``--focal`` values and the ``RegistrationConfig.fit_focal`` each means."""
