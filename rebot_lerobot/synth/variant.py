@@ -8,12 +8,14 @@ state and robot data stay the real ones.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import hashlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
+import mujoco
 import numpy as np
 
 from rebot_lerobot.camera import CameraCalibration
@@ -116,21 +118,19 @@ def synthesize_variant(
         episode, object=variant.object, container=variant.container, cameras=cameras, tracking=config.tracking,
         obs_mode="state", randomize_object=True, plan=plan,
     )  # fmt: skip
-    layers: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {name: [] for name in cameras}
+    # The physics runs first with the state of every frame saved; only an accepted replay is rendered
+    # (rendering is ~90% of a variant's replay, and validation rejects many variants).
+    states: list[mujoco.MjData] = []
     object_centers: list[np.ndarray] = []
 
     def keep(t: int, observation: dict) -> None:
-        for name in cameras:
-            layer = env.scene.render(name, hide_table=True)
-            mask = layer["robot_mask"] | layer["object_mask"] | layer["container_mask"]
-            layers[name].append((layer["rgb"], mask, layer["object_mask"]))
+        states.append(copy.copy(env.scene.data))
         center = env.object_center()
         object_centers.append(center if center is not None else np.full(3, np.nan))
 
     result = env.replay(seed=variant.seed, frame_callback=keep)
     obj, container = env.object, env.container
     table_z = env.plan.table_height_m
-    env.close()
     validation = result.validation
     rewrite = rewrite_instruction(
         episode.instruction,
@@ -150,20 +150,23 @@ def synthesize_variant(
         "cameras": {name: c.to_json() for name, c in cameras.items()},
     }
     if validation is None or not validation.accepted:
+        env.close()
         return None, result, metadata
     composited: dict[str, ArrayFrames] = {}
-    for name, frames in layers.items():
-        calibration = cameras[name]
+    for name, calibration in cameras.items():
         config_c = CompositeConfig(shadow_strength=config.shadow_strength)
-        if config.appearance_match:
-            rgb0, mask0, _ = frames[0]
-            gain = appearance_gain(rgb0, mask0 & ~frames[0][2], real[name][0], mask0 & ~frames[0][2])
-            config_c = CompositeConfig(shadow_strength=config.shadow_strength, colour_gain=tuple(gain))
         out = np.empty_like(real[name])
-        for t, (rgb, mask, _object_mask) in enumerate(frames):
+        for t, state in enumerate(states):
+            layer = env.scene.render(name, hide_table=True, data=state)
+            rgb, object_mask = layer["rgb"], layer["object_mask"]
+            mask = layer["robot_mask"] | object_mask | layer["container_mask"]
+            if t == 0 and config.appearance_match:
+                gain = appearance_gain(rgb, mask & ~object_mask, real[name][0], mask & ~object_mask)
+                config_c = CompositeConfig(shadow_strength=config.shadow_strength, colour_gain=tuple(gain))
             shadow = contact_shadow(calibration, object_centers[t], np.asarray(obj.size_m), table_z)  # type: ignore[attr-defined]
             out[t] = composite_frame(backgrounds[name][t], rgb, mask, shadow, config_c)
         composited[name] = ArrayFrames(out)
+    env.close()
     for name, frames in (extra_cameras or {}).items():
         composited[name] = ArrayFrames(frames)
     # Same actions, state and robot data as the source; only frames, task and provenance change.

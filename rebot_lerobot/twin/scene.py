@@ -301,13 +301,17 @@ class Scene:
             self._renderers[key] = renderer
         return self._renderers[key]
 
-    def render(self, camera: str, depth: bool = False, hide_table: bool = False) -> dict[str, np.ndarray]:
+    def render(
+        self, camera: str, depth: bool = False, hide_table: bool = False, data: mujoco.MjData | None = None
+    ) -> dict[str, np.ndarray]:
         """Render one camera.
 
         Args:
             camera: A name of ``config.cameras``.
             depth: Also return metric depth.
             hide_table: Leave the table out of the RGB image (for layers composited on a real background).
+            data: A saved state of this scene's model to render (``copy.copy(scene.data)`` taken earlier);
+                default the current one. Lets a replay run its physics first and render only if it is kept.
 
         Returns:
             ``rgb`` (H, W, 3) uint8, ``robot_mask``, ``object_mask``, ``container_mask`` (H, W) bool,
@@ -318,10 +322,11 @@ class Scene:
             option.geomgroup[TABLE_GEOM_GROUP] = 0
         cam = f"cam/{camera}"
         rgb_renderer = self._renderer(camera, "rgb")
-        rgb_renderer.update_scene(self.data, camera=cam, scene_option=option)
+        data = self.data if data is None else data
+        rgb_renderer.update_scene(data, camera=cam, scene_option=option)
         out = {"rgb": rgb_renderer.render().copy()}
         seg_renderer = self._renderer(camera, "segmentation")
-        seg_renderer.update_scene(self.data, camera=cam)
+        seg_renderer.update_scene(data, camera=cam)
         seg = seg_renderer.render()
         geom_ids = np.where(seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 0], -1)
         labels = np.where(geom_ids >= 0, self._geom_label[np.clip(geom_ids, 0, None)], 0)
@@ -330,7 +335,7 @@ class Scene:
         out["container_mask"] = labels == 3
         if depth:
             depth_renderer = self._renderer(camera, "depth")
-            depth_renderer.update_scene(self.data, camera=cam)
+            depth_renderer.update_scene(data, camera=cam)
             out["depth"] = depth_renderer.render().astype(np.float32)
         return out
 
