@@ -47,3 +47,26 @@ def add_config_arguments(parser: argparse.ArgumentParser, config_cls: type) -> N
 def config_overrides(args: argparse.Namespace, config_cls: type) -> dict[str, object]:
     """The values of the flags of ``config_cls`` in ``args`` (``None`` where not given)."""
     return {f.name: getattr(args, f.name) for f in cli_fields(config_cls)}
+
+
+def quiet_libraries() -> None:
+    """Keep the console to the run's own progress bar and messages (a user's own settings win).
+
+    The SVT-AV1 encoder prints ~30 ``Svt[info]`` lines per video, and ``datasets`` a ``Map:`` bar per
+    episode written. Set through the environment, so spawned worker processes, which inherit it, are
+    quiet too. lerobot re-enables ``datasets``' bars after its own quiet sections, which only warns
+    while the variable is set: that warning is silenced too.
+    """
+    import os
+    import warnings
+
+    os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1: errors only
+    os.environ.setdefault("HF_DATASETS_DISABLE_PROGRESS_BARS", "1")
+    ignore = "ignore:Cannot enable progress bars:UserWarning"
+    given = os.environ.get("PYTHONWARNINGS")
+    os.environ["PYTHONWARNINGS"] = ignore if not given else given if ignore in given else f"{given},{ignore}"
+    warnings.filterwarnings("ignore", message="Cannot enable progress bars", category=UserWarning)
+    if os.environ["HF_DATASETS_DISABLE_PROGRESS_BARS"] == "1":
+        from datasets.utils.logging import disable_progress_bar
+
+        disable_progress_bar()  # datasets may already be imported, having read the variable earlier
