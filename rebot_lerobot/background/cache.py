@@ -27,6 +27,7 @@ from rebot_lerobot.background.arrays import VideoLike, as_video
 from rebot_lerobot.background.inpaint import Inpainter, TemporalInpainter
 from rebot_lerobot.background.moving import MovingForegroundSegmenter
 from rebot_lerobot.background.segment import Segmenter, SegmentHints
+from rebot_lerobot.timing import stage
 
 CACHE_VERSION = 1
 """Bumped when the stored format or the algorithms change in a way parameters do not capture."""
@@ -199,9 +200,11 @@ class BackgroundStage:
             return self.cache.read(key)
         video = as_video(frames)
         start = time.perf_counter()
-        masks = self.segmenter.segment(video, hints)
+        with stage("segmentation"):
+            masks = self.segmenter.segment(video, hints)
         segmented = time.perf_counter()
-        result = self.inpainter.inpaint(video, masks)
+        with stage("inpainting"):
+            result = self.inpainter.inpaint(video, masks)
         done = time.perf_counter()
         T, H, W = masks.shape
         meta = {

@@ -69,6 +69,7 @@ from rebot_lerobot.calibrate.silhouette import PosedRobot, RobotSilhouette, rast
 from rebot_lerobot.calibrate.track import CalibrationError, refine_robot_region
 from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.episode import Episode
+from rebot_lerobot.timing import stage
 
 
 def default_static_camera(episode: Episode) -> str | None:
@@ -125,7 +126,8 @@ def _cached_run(
 
     twin = Twin(episodes[0].robot_type)
     try:
-        result = work(twin, say)
+        with stage("registration"):
+            result = work(twin, say)
     finally:
         twin.close()
     result.seconds = time.time() - start_time

@@ -13,6 +13,7 @@ import numpy as np
 from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.episode import Episode
 from rebot_lerobot.replay.env import ReplayEnv, ReplayPlan, ReplayResult
+from rebot_lerobot.timing import stage
 
 
 @dataclass
@@ -37,8 +38,9 @@ def render_robot_twin(
 
     def keep(t: int, observation: dict) -> None:
         for name in cameras:
-            masks[name].append(env.scene.render(name, hide_table=True)["robot_mask"])
+            masks[name].append(env.scene.render(name, hide_table=True, rgb=False)["robot_mask"])
 
-    result = env.replay(frame_callback=keep)
+    with stage("twin render"):
+        result = env.replay(frame_callback=keep)
     env.close()
     return TwinRender(result, {name: np.stack(m) for name, m in masks.items()})

@@ -24,6 +24,7 @@ from rebot_lerobot.frames import ArrayFrames
 from rebot_lerobot.replay.env import ReplayEnv, ReplayPlan, ReplayResult
 from rebot_lerobot.synth.composite import CompositeConfig, ShadowBlob, appearance_gain, composite_frame
 from rebot_lerobot.synth.instruction import rewrite_instruction
+from rebot_lerobot.timing import stage
 
 
 class VariantPlan(Protocol):
@@ -128,7 +129,8 @@ def synthesize_variant(
         center = env.object_center()
         object_centers.append(center if center is not None else np.full(3, np.nan))
 
-    result = env.replay(seed=variant.seed, frame_callback=keep)
+    with stage("variant replay"):
+        result = env.replay(seed=variant.seed, frame_callback=keep)
     obj, container = env.object, env.container
     table_z = env.plan.table_height_m
     validation = result.validation
@@ -157,14 +159,16 @@ def synthesize_variant(
         config_c = CompositeConfig(shadow_strength=config.shadow_strength)
         out = np.empty_like(real[name])
         for t, state in enumerate(states):
-            layer = env.scene.render(name, hide_table=True, data=state)
+            with stage("variant render"):
+                layer = env.scene.render(name, hide_table=True, data=state)
             rgb, object_mask = layer["rgb"], layer["object_mask"]
             mask = layer["robot_mask"] | object_mask | layer["container_mask"]
             if t == 0 and config.appearance_match:
                 gain = appearance_gain(rgb, mask & ~object_mask, real[name][0], mask & ~object_mask)
                 config_c = CompositeConfig(shadow_strength=config.shadow_strength, colour_gain=tuple(gain))
-            shadow = contact_shadow(calibration, object_centers[t], np.asarray(obj.size_m), table_z)  # type: ignore[attr-defined]
-            out[t] = composite_frame(backgrounds[name][t], rgb, mask, shadow, config_c)
+            with stage("composite"):
+                shadow = contact_shadow(calibration, object_centers[t], np.asarray(obj.size_m), table_z)  # type: ignore[attr-defined]
+                out[t] = composite_frame(backgrounds[name][t], rgb, mask, shadow, config_c)
         composited[name] = ArrayFrames(out)
     env.close()
     for name, frames in (extra_cameras or {}).items():

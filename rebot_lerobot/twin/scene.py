@@ -302,7 +302,12 @@ class Scene:
         return self._renderers[key]
 
     def render(
-        self, camera: str, depth: bool = False, hide_table: bool = False, data: mujoco.MjData | None = None
+        self,
+        camera: str,
+        depth: bool = False,
+        hide_table: bool = False,
+        data: mujoco.MjData | None = None,
+        rgb: bool = True,
     ) -> dict[str, np.ndarray]:
         """Render one camera.
 
@@ -312,19 +317,22 @@ class Scene:
             hide_table: Leave the table out of the RGB image (for layers composited on a real background).
             data: A saved state of this scene's model to render (``copy.copy(scene.data)`` taken earlier);
                 default the current one. Lets a replay run its physics first and render only if it is kept.
+            rgb: Render the colour image; ``False`` gives the masks only (one pass instead of two).
 
         Returns:
-            ``rgb`` (H, W, 3) uint8, ``robot_mask``, ``object_mask``, ``container_mask`` (H, W) bool,
+            ``rgb`` (H, W, 3) uint8 (when asked), ``robot_mask``, ``object_mask``, ``container_mask`` (H, W) bool,
             and ``depth`` (H, W) float32 metres when asked.
         """
         option = mujoco.MjvOption()
         if hide_table:
             option.geomgroup[TABLE_GEOM_GROUP] = 0
         cam = f"cam/{camera}"
-        rgb_renderer = self._renderer(camera, "rgb")
         data = self.data if data is None else data
-        rgb_renderer.update_scene(data, camera=cam, scene_option=option)
-        out = {"rgb": rgb_renderer.render().copy()}
+        out = {}
+        if rgb:
+            rgb_renderer = self._renderer(camera, "rgb")
+            rgb_renderer.update_scene(data, camera=cam, scene_option=option)
+            out["rgb"] = rgb_renderer.render().copy()
         seg_renderer = self._renderer(camera, "segmentation")
         seg_renderer.update_scene(data, camera=cam)
         seg = seg_renderer.render()
