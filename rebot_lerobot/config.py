@@ -69,15 +69,18 @@ class SynthConfig:
                                           "(default <out>.rebot-cache)")  # fmt: skip
     calibration: str | None = option(
         "auto", help="'auto' (default: register each camera the source does not calibrate, cached; only "
-        "confident fits are used), 'preset' (the episode's own calibration, else the robot's preset camera, no "
-        "registration) or a folder of camera.json from rebot_lerobot.calibrate",
+        "confident fits are used), 'preset' (no registration: the episode's own calibration, else the robot's "
+        "preset camera if it passes its quality check on the episode) or a folder of camera.json from "
+        "rebot_lerobot.calibrate. Episodes with a camera that is none of these are rejected "
+        "('uncalibrated camera') unless --allow-guess-cameras",
     )  # fmt: skip
     scenes: str = option(
         "auto", help="which episodes share a scene, fitted once jointly with --calibration auto: 'auto' "
         "(default: what the dataset records), 'none', or a JSON file {\"scene\": [episode indices]}",
     )  # fmt: skip
     allow_guess_cameras: bool = option(
-        False, help="composite with cameras that are only generic guesses (DROID presets); default: reject "
+        False, help="composite with cameras that are not verified: generic guesses (DROID presets) and presets "
+        "that fail their quality check on the episode when registration is not confident; default: reject "
         "those episodes ('uncalibrated camera'), since the sim robot would not sit on the real one",
     )  # fmt: skip
     keep_uncomposited: bool = option(

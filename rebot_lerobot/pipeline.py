@@ -5,7 +5,10 @@ once, jointly (:func:`rebot_lerobot.calibrate.scenes.plan_scenes`; only with ``c
 Then, per source episode (the unit of work, a job of the run's :class:`~rebot_lerobot.executor.Executor`,
 so runs shard by episode across processes or a cluster), :func:`process_episode`:
 
-1. resolves the cameras (``calibrate.cameras``) and decodes the real frames of every camera once;
+1. resolves the cameras (``calibrate.cameras``): an episode with a camera that is not verified (not the
+   dataset's or the user's calibration, a confident registration, or a preset that passes its check on
+   the episode) is rejected as "uncalibrated camera" unless ``allow_guess_cameras``; then decodes the
+   real frames of every camera once;
 2. plans the twin (tracking, grasp, table, placement) and renders the robot-only twin once
    (``replay.twin_render``), which guides segmentation;
 3. computes the real background once per camera (``background.episode``; cached on disk, shared by
@@ -19,6 +22,7 @@ Rejected replays are counted by reason and skipped. Memory holds one episode at 
 
 from __future__ import annotations
 
+import logging
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -29,8 +33,9 @@ from pathlib import Path
 import numpy as np
 
 from rebot_lerobot.background.episode import compute_backgrounds
-from rebot_lerobot.calibrate.cameras import resolve_cameras
+from rebot_lerobot.calibrate.cameras import resolve_cameras, uncalibrated_reason, unverified_cameras
 from rebot_lerobot.calibrate.scenes import ScenePlan, plan_scenes
+from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.config import PipelineError, SynthConfig
 from rebot_lerobot.executor import Executor, LocalExecutor
 from rebot_lerobot.replay.env import plan_replay
@@ -39,9 +44,10 @@ from rebot_lerobot.sinks.lerobot import LeRobotSink, VideoSettings
 from rebot_lerobot.sources.auto import open_source
 from rebot_lerobot.sources.base import EpisodeSource, parse_episode_selection
 from rebot_lerobot.synth.variant import synthesize_variant, variants_for
-from rebot_lerobot.twin.camera import is_guess
 
 __all__ = ["EpisodeOutcome", "PipelineError", "RunSummary", "SynthConfig", "process_episode", "run"]
+
+logger = logging.getLogger(__name__)
 
 
 @dataclass
@@ -78,23 +84,24 @@ def process_episode(
     cameras = resolve_cameras(
         episode, config.calibration, config.cache_root / "calibration", scene_cameras=scene_cameras
     )
-    guessed = [name for name, camera in cameras.items() if is_guess(camera)]
+    unverified = unverified_cameras(cameras)
     plan, reason = None, None
-    if guessed and not config.allow_guess_cameras:
-        reason = (
-            f"uncalibrated camera: {', '.join(guessed)} only a generic guess "
-            "(register it: --calibration auto or DIR; or --allow-guess-cameras)"
-        )
+    if unverified and not config.allow_guess_cameras:
+        reason = uncalibrated_reason(unverified)
     else:
+        if unverified:
+            logger.warning("%s: compositing with unverified camera(s) %s, as --allow-guess-cameras asks",
+                           episode.episode_id, ", ".join(unverified))  # fmt: skip
         plan = plan_replay(episode)
         if plan.events.t_grasp is None:
             reason = plan.events.reason or "no grasp"
     if reason is not None:
         outcome.rejected[_reason_class(reason)] += len(variants)
+        record = {"episode_id": episode.episode_id, "reason": reason, "cameras": _verification(cameras)}
         for variant in variants:
-            sink.mark_skipped(
-                position * config.per_episode + variant.index, {"episode_id": episode.episode_id, "reason": reason}
-            )
+            sink.mark_skipped(position * config.per_episode + variant.index, record)
+        outcome.report = {"episode_id": episode.episode_id, "instruction": episode.instruction, "reason": reason,
+                          "cameras": record["cameras"], "variants": []}  # fmt: skip
         outcome.seconds = time.perf_counter() - started
         return outcome
     real = {name: np.stack(list(episode.cameras[name])) for name in cameras}
@@ -131,6 +138,12 @@ def process_episode(
         outcome.report["variants"].append(entry)  # type: ignore[union-attr]
     outcome.seconds = time.perf_counter() - started
     return outcome
+
+
+def _verification(cameras: dict[str, CameraCalibration]) -> dict[str, dict[str, object]]:
+    """Per camera, whether and how it was verified (``calibrate.cameras`` marks), for skipped records."""
+    keys = ("verified", "camera_source", "verification")
+    return {name: {k: camera.extra.get(k) for k in keys} for name, camera in cameras.items()}
 
 
 def _reason_class(reason: str) -> str:

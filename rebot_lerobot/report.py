@@ -145,6 +145,8 @@ def write_report(report_dir: Path, config: Any, summary: Any) -> Path:
         if not report.get("variants"):
             reasons = ", ".join(f"{r}: {n}" for r, n in outcome.rejected.items())
             parts.append(f"<p class='rej'>no replay: {html.escape(reasons)}</p>")
+            if report.get("reason"):
+                parts.append(f"<p class='rej'>{html.escape(str(report['reason']))}</p>")
         for entry in report.get("variants", []):
             validation = entry.get("validation") or {}
             status = "acc" if entry.get("accepted") else "rej"

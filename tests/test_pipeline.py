@@ -12,6 +12,7 @@ import pytest
 from lerobot.datasets import LeRobotDataset
 
 from rebot_lerobot.calibrate.cameras import resolve_cameras
+from rebot_lerobot.calibrate.config import RegistrationConfig
 from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.pipeline import SynthConfig, run
 from rebot_lerobot.push import main as push_main
@@ -202,7 +203,8 @@ def test_dataset_extrinsics_marked_refine_start_a_local_registration(tmp_path: P
     # Without "refine", the dataset's calibration is trusted as it is: no registration at all.
     trusted = dataclasses.replace(approximate, extra={})
     plain = dataclasses.replace(episode, calibration={"image_0": trusted})
-    assert resolve_cameras(plain, "auto", tmp_path / "none", registration=FAST)["image_0"].extra == {}
+    trusted_marks = {"verified": True, "camera_source": "dataset", "verification": "the dataset's calibration"}
+    assert resolve_cameras(plain, "auto", tmp_path / "none", registration=FAST)["image_0"].extra == trusted_marks
     assert not (tmp_path / "none").exists()
 
 
@@ -217,13 +219,123 @@ def _position_error_m(camera: CameraCalibration, truth: CameraCalibration) -> fl
 
 
 def test_a_camera_that_cannot_be_registered_keeps_its_fallback(caplog: pytest.LogCaptureFixture) -> None:
-    """The robot never moves in view: registration fails for that camera, the run goes on with the preset."""
+    """The robot never moves in view: registration fails for that camera, the run goes on with the preset,
+    which is not verified either (its check fails on a still video): the pipeline rejects the episode."""
     from tests.test_calibrate import FAST, make_synthetic, replace_frames
 
     synthetic = make_synthetic()
     episode = synthetic["episode"]
     still = replace_frames(episode, np.repeat(np.asarray(synthetic["video"])[:1], episode.length, axis=0))
+    quick = dataclasses.replace(FAST, max_frames=12)  # the preset's check reads 12 frames, not all 32
     with caplog.at_level(logging.WARNING, logger="rebot_lerobot.calibrate.cameras"):
-        cameras = resolve_cameras(still, "auto", None, FAST)
+        cameras = resolve_cameras(still, "auto", None, quick)
     assert cameras["image_0"].extra.get("preset") == "simplerenv_bridge"
     assert "registration failed" in caplog.text and "moving robot" in caplog.text
+    assert cameras["image_0"].extra["verified"] is False and "failed its check" in caplog.text
+    assert "registration failed: " in str(cameras["image_0"].extra["verification"])
+
+
+def _far_camera() -> CameraCalibration:
+    """A camera 18 cm from SimplerEnv's Bridge preset (320x240): the preset does not explain its video."""
+    from rebot_lerobot.twin.camera import look_at_camera
+    from tests.test_calibrate import HEIGHT, WIDTH
+
+    return look_at_camera(np.array([-0.1, -0.25, 0.45]), np.array([0.3, 0.0, 0.05]), WIDTH, HEIGHT, 45.0)
+
+
+def _registration_never_confident(monkeypatch: pytest.MonkeyPatch, check: RegistrationConfig) -> None:
+    """Registration in ``calibrate.cameras`` made to fail: a short fit held to an IoU no fit reaches.
+
+    Checks of given cameras (``evaluate``) keep ``check``'s honest thresholds, in a run too.
+    """
+    from rebot_lerobot.calibrate import cameras as cameras_module
+    from rebot_lerobot.calibrate.fit import evaluate, register
+
+    never = dataclasses.replace(check, levels=(80,), evals=(20,), time_offsets=(), loss_frames=6, max_frames=12,
+                                min_iou=1.01)  # fmt: skip
+    monkeypatch.setattr(cameras_module, "register", lambda *a, **k: register(*a, **{**k, "config": never}))
+    monkeypatch.setattr(cameras_module, "evaluate", lambda *a, **k: evaluate(*a, **{**k, "config": check}))
+
+
+def test_a_preset_is_used_only_where_it_passes_its_check(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """No registration (``preset``), or one that is not confident: the preset is verified only where it
+    passes the registration's own quality check on the episode; a user's camera.json is verified as given."""
+    import tests.test_calibrate as synthetic_videos
+    from rebot_lerobot.calibrate.cameras import uncalibrated_reason, unverified_cameras
+    from rebot_lerobot.pipeline import _reason_class
+    from tests.test_calibrate import FAST, HEIGHT, WIDTH, make_synthetic
+
+    monkeypatch.setattr(synthetic_videos, "TRUE_SHIFT", 0.0)  # a preset holds no time offset
+    preset = camera_preset("simplerenv_bridge").scaled(WIDTH, HEIGHT)
+    at_preset = make_synthetic(truth=preset)["episode"]
+    # Another id: the cache knows in-memory videos by episode id and states, and both have the same states.
+    far = dataclasses.replace(make_synthetic(truth=_far_camera())["episode"], episode_id="far/episode_0")
+    cache = tmp_path / "cache"
+
+    passed = resolve_cameras(at_preset, "preset", cache, FAST)["image_0"]
+    assert passed.extra["verified"] is True and passed.extra["camera_source"] == "preset"
+    assert str(passed.extra["verification"]).startswith("preset simplerenv_bridge passed its check (silhouette IoU")
+    np.testing.assert_allclose(passed.T_world_from_camera, preset.T_world_from_camera, atol=1e-9)
+    failed = resolve_cameras(far, "preset", cache, FAST)
+    assert failed["image_0"].extra["verified"] is False and failed["image_0"].extra["preset"] == "simplerenv_bridge"
+    reason = uncalibrated_reason(unverified_cameras(failed))
+    assert reason.startswith("uncalibrated camera: image_0 failed its check (preset simplerenv_bridge: silhouette IoU")
+    assert _reason_class(reason) == "uncalibrated camera: image_0 failed its check"
+
+    # Registration not confident: the preset is the fallback only where it passes the same check (cached).
+    _registration_never_confident(monkeypatch, FAST)
+    assert resolve_cameras(at_preset, "auto", cache, FAST)["image_0"].extra["camera_source"] == "preset"
+    fallback = resolve_cameras(far, "auto", cache, FAST)["image_0"]
+    assert fallback.extra["verified"] is False and fallback.extra["camera_source"] == "preset"
+    assert "registration not confident: silhouette IoU" in str(fallback.extra["verification"])
+
+    # --calibration DIR: the user's own camera is verified as it is; one marked not confident is not used.
+    (tmp_path / "calibration").mkdir()
+    (tmp_path / "doubtful").mkdir()
+    _far_camera().save(tmp_path / "calibration" / "image_0.json")
+    given = resolve_cameras(far, str(tmp_path / "calibration"), cache, FAST)["image_0"]
+    assert given.extra["verified"] is True and given.extra["camera_source"] == "file"
+    doubtful = _far_camera()
+    doubtful.extra["confident"] = False
+    doubtful.save(tmp_path / "doubtful" / "image_0.json")
+    rejected = resolve_cameras(far, str(tmp_path / "doubtful"), cache, FAST)["image_0"]
+    assert rejected.extra["verified"] is False and "marked not confident" in str(rejected.extra["verification"])
+
+
+def test_an_episode_whose_camera_cannot_be_verified_is_written_only_if_allowed(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Filmed far from the preset, registration failing and the preset failing its check: nothing is
+    composited, and the summary, the skipped record and the report say why; ``--allow-guess-cameras``
+    composites it anyway (and its provenance says the camera was not verified)."""
+    from rebot_lerobot.sinks.lerobot import LeRobotSink, VideoSettings
+    from tests.test_calibrate import FAST, make_synthetic
+
+    far = make_synthetic(truth=_far_camera())
+    sink = LeRobotSink(tmp_path / "source", video=VideoSettings(vcodec="h264", crf=18))
+    sink.write(far["episode"], 0)
+    sink.finalize()
+    _registration_never_confident(monkeypatch, FAST)
+    args = ["--source", str(tmp_path / "source"), "--objects", "green_cube", "--background", "none", "--vcodec",
+            "h264", "--no-progress", "--background-cache", str(tmp_path / "cache")]  # fmt: skip
+
+    out, report = tmp_path / "rejected", tmp_path / "report"
+    code = push_main([*args, "--out", str(out), "--report", str(report)])
+    printed = capsys.readouterr().out
+    assert code == 2 and not is_lerobot_dataset(out)
+    assert "synthesized 0, rejected 1 (uncalibrated camera: image_0 failed its check: 1)" in printed
+    (skipped,) = [json.loads(p.read_text()) for p in staging_dir_for(out).glob("shards/*.skipped.json")]
+    assert skipped["reason"].startswith("uncalibrated camera: image_0 failed its check (preset simplerenv_bridge: ")
+    assert "registration not confident" in skipped["reason"] and "--allow-guess-cameras" in skipped["reason"]
+    assert skipped["cameras"]["image_0"]["verified"] is False
+    assert json.loads((report / "summary.json").read_text())["rejected"] == {
+        "uncalibrated camera: image_0 failed its check": 1
+    }
+    assert "image_0 failed its check (preset simplerenv_bridge: silhouette IoU" in (report / "index.html").read_text()
+
+    allowed = tmp_path / "allowed"
+    assert push_main([*args, "--out", str(allowed), "--allow-guess-cameras"]) == 0
+    assert "synthesized 1, rejected 0" in capsys.readouterr().out
+    (record,) = read_provenance(allowed)
+    camera = record["source_extra"]["cameras"]["image_0"]
+    assert camera["verified"] is False and camera["camera_source"] == "preset"
