@@ -37,6 +37,7 @@ from rebot_lerobot.calibrate.cameras import resolve_cameras, uncalibrated_reason
 from rebot_lerobot.calibrate.scenes import ScenePlan, plan_scenes
 from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.config import PipelineError, SynthConfig
+from rebot_lerobot.errors import RebotError
 from rebot_lerobot.executor import Executor, LocalExecutor
 from rebot_lerobot.replay.env import plan_replay
 from rebot_lerobot.replay.twin_render import render_robot_twin
@@ -44,6 +45,8 @@ from rebot_lerobot.sinks.lerobot import LeRobotSink, VideoSettings
 from rebot_lerobot.sources.auto import open_source
 from rebot_lerobot.sources.base import EpisodeSource, parse_episode_selection
 from rebot_lerobot.synth.variant import synthesize_variant, variants_for
+from rebot_lerobot.timing import stage, stage_seconds_since, stage_totals
+from rebot_lerobot.twin.objects import resolve_object
 
 __all__ = ["EpisodeOutcome", "PipelineError", "RunSummary", "SynthConfig", "process_episode", "run"]
 
@@ -62,6 +65,7 @@ class EpisodeOutcome:
     skipped: str | None = None
     seconds: float = 0.0
     report: dict[str, object] = field(default_factory=dict)
+    stage_seconds: dict[str, float] = field(default_factory=dict)
 
 
 def process_episode(
@@ -73,7 +77,7 @@ def process_episode(
     ``scenes`` (:func:`~rebot_lerobot.calibrate.scenes.plan_scenes`) gives the cameras fitted to this
     episode's scene, if any.
     """
-    started = time.perf_counter()
+    started, totals = time.perf_counter(), stage_totals()
     episode = source.load(index)
     outcome = EpisodeOutcome(episode.episode_id, index)
     variants = variants_for(config, position)
@@ -102,12 +106,13 @@ def process_episode(
             sink.mark_skipped(position * config.per_episode + variant.index, record)
         outcome.report = {"episode_id": episode.episode_id, "instruction": episode.instruction, "reason": reason,
                           "cameras": record["cameras"], "variants": []}  # fmt: skip
-        outcome.seconds = time.perf_counter() - started
+        outcome.seconds, outcome.stage_seconds = time.perf_counter() - started, stage_seconds_since(totals)
         return outcome
-    real = {name: np.stack(list(episode.cameras[name])) for name in cameras}
-    extra = {}
-    if config.keep_uncomposited:
-        extra = {name: np.stack(list(f)) for name, f in episode.cameras.items() if name not in cameras}
+    with stage("decode"):
+        real = {name: np.stack(list(episode.cameras[name])) for name in cameras}
+        extra = {}
+        if config.keep_uncomposited:
+            extra = {name: np.stack(list(f)) for name, f in episode.cameras.items() if name not in cameras}
     twin = render_robot_twin(episode, cameras, config.tracking, plan)
     if config.background == "inpaint":
         backgrounds = compute_backgrounds(episode, real, cameras, twin, config.cache_root / "backgrounds")
@@ -128,7 +133,8 @@ def process_episode(
             sink.mark_skipped(order, {"episode_id": episode.episode_id, "reason": reason, **metadata})
             entry["accepted"] = False
         else:
-            outcome.frames += sink.write(synthetic, order, metadata)
+            with stage("encode + write"):
+                outcome.frames += sink.write(synthetic, order, metadata)
             outcome.written += 1
             entry["accepted"] = True
         if report_dir is not None:
@@ -136,7 +142,7 @@ def process_episode(
 
             entry["assets"] = save_variant_assets(report_dir, episode, real, backgrounds, synthetic, result, variant)
         outcome.report["variants"].append(entry)  # type: ignore[union-attr]
-    outcome.seconds = time.perf_counter() - started
+    outcome.seconds, outcome.stage_seconds = time.perf_counter() - started, stage_seconds_since(totals)
     return outcome
 
 
@@ -163,6 +169,9 @@ class RunSummary:
     seconds: float = 0.0
     resumed: int = 0
     outcomes: list[EpisodeOutcome] = field(default_factory=list)
+    stage_seconds: Counter = field(default_factory=Counter)
+    """Seconds per stage (:mod:`rebot_lerobot.timing`), summed over the episodes and the scene registration
+    of this process; with worker processes, a sum of their times (more than the wall time)."""
 
     def line(self) -> str:
         rejected = ", ".join(f"{reason}: {count}" for reason, count in self.rejected.most_common()) or "none"
@@ -182,6 +191,7 @@ class RunSummary:
             "rejected": dict(self.rejected),
             "frames": self.frames,
             "seconds": round(self.seconds, 2),
+            "stage_seconds": {name: round(seconds, 2) for name, seconds in self.stage_seconds.items()},
         }
 
 
@@ -220,6 +230,20 @@ def episode_task(context: EpisodeContext, job: tuple[int, int]) -> EpisodeOutcom
     )
 
 
+def check_objects(config: SynthConfig) -> None:
+    """Every object and container of the run loads (meshes are converted once and cached).
+
+    Raises:
+        PipelineError: Naming the object that does not, before any registration or replay starts.
+    """
+    for flag, specs in (("--objects", config.objects), ("--containers", config.containers)):
+        for spec in specs:
+            try:
+                resolve_object(spec)
+            except RebotError as exc:
+                raise PipelineError(f"{flag}: {exc}") from exc
+
+
 def run(
     config: SynthConfig,
     progress: bool = True,
@@ -242,6 +266,7 @@ def run(
     from tqdm import tqdm
 
     started = time.perf_counter()
+    check_objects(config)
     executor = executor or LocalExecutor(config.workers)
     source = open_source(config.source, preset=config.preset, episodes=parse_episode_selection(config.episodes))
     indices = source.episode_indices()
@@ -254,11 +279,12 @@ def run(
     report_dir = Path(config.report) if config.report else None
     if report_dir is not None:
         report_dir.mkdir(parents=True, exist_ok=True)
-    scenes = ScenePlan()
+    scenes, totals = ScenePlan(), stage_totals()
     if config.calibration == "auto":
         reopen = partial(open_source, config.source, preset=config.preset)
         scenes = plan_scenes(source, indices, config.scenes, config.cache_root / "calibration",
                              executor=executor, reopen=reopen, progress=progress)  # fmt: skip
+    summary.stage_seconds.update(stage_seconds_since(totals))
     jobs = list(enumerate(indices))
     bar = tqdm(total=len(jobs), desc="synthesize", unit="ep", disable=not progress)
     here = EpisodeContext(config, source, sink, scenes, report_dir)
@@ -267,6 +293,7 @@ def run(
         summary.synthesized += outcome.written
         summary.frames += outcome.frames
         summary.rejected.update(outcome.rejected)
+        summary.stage_seconds.update(outcome.stage_seconds)
         summary.resumed += outcome.skipped == "already written"
         summary.outcomes.append(outcome)
         elapsed = time.perf_counter() - started

@@ -1,9 +1,9 @@
 """Where a run's time goes: seconds per pipeline stage, accumulated in this process.
 
-Stages mark their work with ``with stage("render"):``; the pipeline takes the totals once per source
-episode (:func:`take_stage_seconds`), so each episode's outcome carries its own breakdown, also from
-worker processes. Nested stages are counted in both (e.g. ``registration`` inside ``cameras``).
-A few microseconds per mark: cheap enough to stay on.
+Stages mark their work with ``with stage("variant render"):``; the pipeline reads the totals before and
+after each source episode (:func:`stage_totals`, :func:`stage_seconds_since`), so each episode's
+outcome carries its own breakdown, also from worker processes. A few microseconds per mark: cheap
+enough to stay on.
 """
 
 from __future__ import annotations
@@ -32,8 +32,12 @@ def stage(name: str) -> Iterator[None]:
         _SECONDS[name] += time.perf_counter() - start
 
 
-def take_stage_seconds() -> dict[str, float]:
-    """Seconds per stage since the last call, and reset (this process only)."""
-    taken = dict(_SECONDS)
-    _SECONDS.clear()
-    return taken
+def stage_totals() -> dict[str, float]:
+    """Seconds per stage since this process started (a snapshot)."""
+    return dict(_SECONDS)
+
+
+def stage_seconds_since(snapshot: dict[str, float]) -> dict[str, float]:
+    """Seconds per stage spent since ``snapshot`` (:func:`stage_totals`) was taken, stages with time only."""
+    return {name: seconds - snapshot.get(name, 0.0) for name, seconds in _SECONDS.items()
+            if seconds > snapshot.get(name, 0.0)}  # fmt: skip

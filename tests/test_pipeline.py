@@ -14,7 +14,7 @@ from lerobot.datasets import LeRobotDataset
 from rebot_lerobot.calibrate.cameras import resolve_cameras
 from rebot_lerobot.calibrate.config import RegistrationConfig
 from rebot_lerobot.camera import CameraCalibration
-from rebot_lerobot.pipeline import SynthConfig, run
+from rebot_lerobot.pipeline import PipelineError, SynthConfig, run
 from rebot_lerobot.push import main as push_main
 from rebot_lerobot.sinks.lerobot import is_lerobot_dataset, read_provenance, staging_dir_for
 from rebot_lerobot.sources.lerobot import LeRobotSource
@@ -63,6 +63,25 @@ def test_end_to_end_with_report(sample: Path, tmp_path: Path) -> None:
     assert "green_cube" in html and "box:0.3x0.3x0.3" in html
     assert any((tmp_path / "report" / "assets").glob("*_strip.png"))
     assert json.loads((tmp_path / "report" / "summary.json").read_text())["synthesized"] == 2
+    # Where the time went, per stage: every stage this run went through took some (no registration: the
+    # sample episodes carry their cameras).
+    stages = summary.stage_seconds
+    assert "registration" not in stages
+    for name in ("decode", "twin render", "segmentation", "inpainting", "variant replay",
+                 "variant render", "composite", "encode + write"):  # fmt: skip
+        assert stages[name] > 0, name
+    assert sum(o.stage_seconds.get("variant replay", 0) for o in summary.outcomes) == pytest.approx(
+        stages["variant replay"]
+    )
+
+
+def test_an_unknown_object_fails_before_any_work(sample: Path, tmp_path: Path) -> None:
+    """A misspelt object is reported at once, naming it, with nothing written or registered."""
+    with pytest.raises(PipelineError, match=r"--objects: unknown object 'unicorn'"):
+        run(config(sample, tmp_path / "out", objects=["green_cube", "unicorn"]), progress=False)
+    with pytest.raises(PipelineError, match=r"--containers: .*'box:0x1x1'"):
+        run(config(sample, tmp_path / "out", containers=["box:0x1x1"]), progress=False)
+    assert not any(tmp_path.iterdir())
 
 
 def test_same_seed_same_frames_other_seed_other_frames(sample: Path, tmp_path: Path) -> None:
