@@ -1,0 +1,90 @@
+"""Export a LeRobot dataset to other training stacks' formats.
+
+Usage::
+
+    python -m rebot_lerobot.export rlds DATASET --out DIR [--name N] [--split S] [--episodes 0:10]
+
+``rlds`` writes a TFDS-format RLDS dataset with BridgeData V2's keys (Octo and OpenVLA read it; see
+:mod:`rebot_lerobot.sinks.rlds`) at ``DIR/<name>/1.0.0``, streaming episode by episode. ``DATASET``
+is a local LeRobot v3 folder or a Hub repo id. Exit codes: 0 written, 1 bad input or a failed write.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from rebot_lerobot.errors import RebotError
+from rebot_lerobot.sinks.lerobot import read_provenance
+from rebot_lerobot.sinks.rlds import RLDSExportConfig, RLDSExportSummary, RLDSSink
+from rebot_lerobot.sources.base import parse_episode_selection
+from rebot_lerobot.sources.lerobot import LeRobotSource
+
+
+def export_rlds(
+    dataset: str | Path,
+    out: str | Path,
+    config: RLDSExportConfig | None = None,
+    episodes: Sequence[int] | None = None,
+) -> RLDSExportSummary:
+    """Write ``dataset`` (a LeRobot v3 folder or Hub id) as an RLDS dataset under ``out``.
+
+    Raises:
+        SourceError: The dataset cannot be read.
+        EpisodeError: An episode is invalid or differs in shape from the first.
+        SinkError: ``out`` exists (without overwrite) or cannot be written.
+    """
+    source = LeRobotSource(dataset, episodes=episodes)
+    records = {int(r.get("episode_index", i)): r for i, r in enumerate(read_provenance(dataset))}
+    indices = source.episode_indices()
+    sink = RLDSSink(out, len(indices), config)
+    try:
+        for index in indices:
+            episode = source.load(index)
+            sink.write(
+                episode, {"source_dataset": str(dataset), "source_episode_index": index, **records.get(index, {})}
+            )
+        return sink.finalize()
+    except BaseException:
+        sink.abort()
+        raise
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Command-line entry point; see the module docstring."""
+    parser = argparse.ArgumentParser(prog="python -m rebot_lerobot.export", description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="format", required=True)
+    rlds = sub.add_parser("rlds", help="TFDS RLDS (Octo / OpenVLA), Bridge keys")
+    rlds.add_argument("dataset", help="LeRobot v3 dataset folder or Hub repo id")
+    rlds.add_argument("--out", type=Path, required=True, help="output root; the dataset goes to OUT/<name>/<version>")
+    rlds.add_argument("--name", default=None, help="TFDS dataset name (default: the dataset folder's name)")
+    rlds.add_argument("--split", default="train", help="split name (default train)")
+    rlds.add_argument("--episodes", default=None, help="selection, e.g. '0:10', '3', '0,2,5' (default all)")
+    rlds.add_argument("--jpeg-quality", type=int, default=95, help="JPEG quality 1-100 (default 95)")
+    rlds.add_argument("--episodes-per-shard", type=int, default=64, help="episodes per TFRecord file (default 64)")
+    rlds.add_argument("--overwrite", action="store_true", help="replace an existing export")
+    args = parser.parse_args(argv)
+    name = args.name or Path(str(args.dataset)).name.replace("-", "_")
+    config = RLDSExportConfig(
+        name=name,
+        split=args.split,
+        jpeg_quality=args.jpeg_quality,
+        episodes_per_shard=args.episodes_per_shard,
+        overwrite=args.overwrite,
+    )
+    try:
+        summary = export_rlds(args.dataset, args.out, config, parse_episode_selection(args.episodes))
+    except RebotError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    print(
+        f"{summary.path}: {summary.episodes} episodes, {summary.steps} steps, "
+        f"{summary.shards} shard(s), {summary.num_bytes / 1e6:.2f} MB"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
