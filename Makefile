@@ -39,7 +39,7 @@ system-deps:
 		fi; \
 	fi
 
-$(VENV)/.installed: pyproject.toml
+$(VENV)/.installed: pyproject.toml envs/pyproject.toml
 	@test -n "$(PYTHON312)" || { echo "error: no Python >= 3.12 found (tried python3.12, pyenv 3.12, python3, python3.13)" >&2; exit 1; }
 	@echo "using $(PYTHON312)"
 	test -x $(PY) || $(PYTHON312) -m venv $(VENV)
@@ -47,6 +47,8 @@ $(VENV)/.installed: pyproject.toml
 	# torch first, pinned to the build lerobot 0.6.1 accepts (a CUDA wheel; runs on CPU)
 	$(PY) -m pip install -q torch==$(TORCH_VERSION)
 	$(PY) -m pip install -q -e ".[dev,train]"
+	# the evaluation envs (lerobot_env_rebot), a LeRobot env plugin that lerobot-eval finds by its name
+	$(PY) -m pip install -q -e envs
 	$(PY) -m pip check
 	touch $@
 
