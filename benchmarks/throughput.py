@@ -172,7 +172,7 @@ def main() -> None:
                     out = root / f"{job}_{mode}_w{workers}"
                     summary = synth(job, source, out, cache, workers)
                     rows.append(row(job, mode, workers, summary, stage_seconds(summary)))
-                    print(f"{job} {mode} workers={workers}: {summary.line()}", flush=True)
+                    print(f"{job} {mode} workers={workers}: {summary.line()}; stages {rows[-1]['stages']}", flush=True)
                     if mode == "warm" and workers == min(args.workers):
                         floor = floor_seconds(source, summary)
                         floor["encode + write"] = rows[-1]["stages"].get("encode + write", 0.0)  # type: ignore[union-attr]
