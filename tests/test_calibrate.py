@@ -127,6 +127,32 @@ def test_silhouette_rasteriser_matches_mujoco(synthetic: dict[str, object]) -> N
     assert (exact & ~raster).sum() < 0.02 * exact.sum()  # convex pieces contain the mesh
 
 
+def test_windowed_rasteriser_and_sparse_dilation_are_exact(synthetic: dict[str, object]) -> None:
+    """The fast paths draw and dilate exactly the pixels of the full-image ones (the fit depends on it)."""
+    import cv2
+
+    from rebot_lerobot.calibrate.framewise import dilate_sparse
+    from rebot_lerobot.calibrate.silhouette import rasterize_window
+
+    scene = synthetic["scene"]
+    episode: Episode = synthetic["episode"]
+    truth: CameraCalibration = synthetic["truth"]
+    silhouette = RobotSilhouette(scene)
+    frames = np.arange(0, episode.length, 7)
+    posed = silhouette.pose(np.asarray(synthetic["qpos"])[frames], episode.gripper[frames])
+    model = CameraModel(truth)
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (39, 39))
+    for x in (np.zeros(8), np.array([0.05, -0.1, 0.02, 0.08, 0.0, -0.05, 0.1, 0.0])):
+        K, T = model.matrices(x)
+        window, (x0, y0, x1, y1) = rasterize_window(posed, K, T, WIDTH, HEIGHT, value=255, align=2)
+        full = rasterize(posed, K, T, WIDTH, HEIGHT)
+        assert x0 % 2 == y0 % 2 == 0 and full.any()
+        assert np.array_equal(full[:, y0:y1, x0:x1], window == 255)
+        assert full.sum() == (window == 255).sum()  # nothing outside the window
+        for mask in full:
+            assert np.array_equal(dilate_sparse(mask, kernel), cv2.dilate(mask.astype(np.uint8), kernel) > 0)
+
+
 def test_silhouette_loss_leaves_out_the_robot_parts_that_never_move(synthetic: dict[str, object]) -> None:
     """Moving foreground cannot see the base: scored there, the true camera looks wrong."""
     from rebot_lerobot.calibrate.loss import SilhouetteLoss

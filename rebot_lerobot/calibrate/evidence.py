@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 
 from rebot_lerobot.calibrate.config import RegistrationConfig
+from rebot_lerobot.calibrate.framewise import dilate_sparse
 from rebot_lerobot.calibrate.pnp import CameraModel, tip_points
 from rebot_lerobot.calibrate.silhouette import PosedRobot, RobotSilhouette, rasterize
 from rebot_lerobot.calibrate.track import (
@@ -158,7 +159,7 @@ def update_region(d: EpisodeData, twin_masks: np.ndarray, robot_type: str, confi
     diagonal = float(np.hypot(H, W))
     radius = max(1, round(config.exclude_fraction * diagonal))
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
-    exclude = np.stack([cv2.dilate(m.astype(np.uint8), kernel) > 0 for m in twin_masks])
+    exclude = np.stack([dilate_sparse(m, kernel) for m in twin_masks])
     d.region_raw = segment_robot_region(d.video, robot_type, config.region, exclude=exclude)
     distance = config.near_fraction * diagonal
     d.region = np.stack([keep_components_near(r, m, distance) for r, m in zip(d.region_raw, twin_masks, strict=True)])

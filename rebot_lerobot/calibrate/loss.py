@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 
 from rebot_lerobot.calibrate.pnp import CameraModel, nelder_mead
-from rebot_lerobot.calibrate.silhouette import PosedRobot, rasterize
+from rebot_lerobot.calibrate.silhouette import PosedRobot, rasterize_window
 
 
 def _level_size(width: int, height: int, long_side: int) -> tuple[int, int]:
@@ -39,6 +39,7 @@ class SilhouetteLoss:
             )
             for r in regions
         ]
+        self.boxes = [_box(target) for target in self.targets]
 
     def rebased(self, model: CameraModel) -> SilhouetteLoss:
         """The same loss (same frames, size and targets) around another base camera of the same size."""
@@ -47,33 +48,75 @@ class SilhouetteLoss:
         other.model = model
         return other
 
-    def masks(self, x: np.ndarray) -> list[np.ndarray]:
-        """Soft twin masks ``(F, h, w)`` float per episode."""
+    def coverage(self, x: np.ndarray) -> list[tuple[np.ndarray, tuple[int, int, int, int]]]:
+        """Per episode, the soft twin masks ``(F, y1 - y0, x1 - x0)`` float inside a window ``(x0, y0, x1, y1)``
+        of the level's image that holds every twin pixel and the episode's targets (zero outside it)."""
         K, T = self.model.matrices(x)
         ss = self.ss
         K_level = np.diag([ss, ss, 1.0]) @ self.scale @ K
         K_level[0, 2] += (ss - 1) / 2  # supersampled pixel centres
         K_level[1, 2] += (ss - 1) / 2
         out = []
-        for posed in self.posed:
-            hard = rasterize(posed, K_level, T, self.width * ss, self.height * ss)
+        for posed, box in zip(self.posed, self.boxes, strict=True):
+            include = None if box is None else tuple(ss * b for b in box)
+            hard, window = rasterize_window(
+                posed,
+                K_level,
+                T,
+                self.width * ss,
+                self.height * ss,
+                value=255 if ss > 1 else 1,
+                include=include,
+                align=ss,
+            )
+            window = tuple(b // ss for b in window)
             if ss == 1:
-                out.append(hard.astype(np.float32))
+                out.append((hard.astype(np.float32), window))
                 continue
-            size = (self.width, self.height)
-            # Area downsampling of the supersampled raster: fractional coverage per pixel.
-            coverage = [cv2.resize(m.view(np.uint8) * 255, size, interpolation=cv2.INTER_AREA) for m in hard]
-            out.append(np.stack(coverage).astype(np.float32) * (1.0 / 255.0))
+            count, rows, cols = hard.shape
+            if hard.size == 0:
+                out.append((np.zeros((count, rows // ss, cols // ss), dtype=np.float32), window))
+                continue
+            # Area downsampling of the supersampled raster: fractional coverage per pixel. The frames are
+            # stacked into one tall image (ss x ss blocks never straddle two frames): one call.
+            size = (cols // ss, count * rows // ss)
+            small = cv2.resize(hard.reshape(count * rows, cols), size, interpolation=cv2.INTER_AREA)
+            out.append((small.reshape(count, rows // ss, cols // ss).astype(np.float32) * (1.0 / 255.0), window))
+        return out
+
+    def masks(self, x: np.ndarray) -> list[np.ndarray]:
+        """Soft twin masks ``(F, h, w)`` float per episode."""
+        out = []
+        for soft, (x0, y0, x1, y1) in self.coverage(x):
+            full = np.zeros((len(soft), self.height, self.width), dtype=np.float32)
+            full[:, y0:y1, x0:x1] = soft
+            out.append(full)
         return out
 
     def __call__(self, x: np.ndarray) -> float:
         inter = union = 0.0
-        for mask, target in zip(self.masks(x), self.targets, strict=True):
-            # Summed over frames first: the (h, w) sums are cheap to mask on this hot path.
-            moving = twin_moves(mask, self.static_fraction)
-            inter += float(np.minimum(mask, target).sum(axis=0)[moving].sum())
-            union += float(np.maximum(mask, target).sum(axis=0)[moving].sum())
+        shape = (self.height, self.width)
+        for (mask, (x0, y0, x1, y1)), target in zip(self.coverage(x), self.targets, strict=True):
+            # Summed over frames first: the (h, w) sums are cheap to mask on this hot path. Only the window
+            # is computed (twin and target are zero outside it); the sums are laid into full-size images
+            # so that they add up in the same order, to the same value, as over the whole image.
+            target = target[:, y0:y1, x0:x1]
+            both, either, moving = np.zeros(shape, np.float32), np.zeros(shape, np.float32), np.ones(shape, bool)
+            both[y0:y1, x0:x1] = np.minimum(mask, target).sum(axis=0)
+            either[y0:y1, x0:x1] = np.maximum(mask, target).sum(axis=0)
+            moving[y0:y1, x0:x1] = twin_moves(mask, self.static_fraction)
+            inter += float(both[moving].sum())
+            union += float(either[moving].sum())
         return 1.0 - inter / max(union, 1.0)
+
+
+def _box(stack: np.ndarray) -> tuple[int, int, int, int] | None:
+    """Bounding box ``(x0, y0, x1, y1)`` of the nonzero pixels of ``(F, h, w)`` images, or None."""
+    seen = (stack != 0).any(axis=0)
+    rows, cols = np.flatnonzero(seen.any(axis=1)), np.flatnonzero(seen.any(axis=0))
+    if not len(rows):
+        return None
+    return int(cols[0]), int(rows[0]), int(cols[-1]) + 1, int(rows[-1]) + 1
 
 
 def twin_moves(masks: np.ndarray, static_fraction: float | None) -> np.ndarray:

@@ -312,12 +312,24 @@ _FINGER_CACHE: dict[tuple[str, tuple[int, ...]], np.ndarray] = {}
 
 def project_points(points: np.ndarray, K: np.ndarray, T_camera_from_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Pixels ``(..., 2)`` and camera depths ``(...)`` (metres) of world points ``(..., 3)``."""
-    camera = points @ T_camera_from_world[:3, :3].T + T_camera_from_world[:3, 3]
-    z = camera[..., 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = K[0, 0] * camera[..., 0] / z + K[0, 2]
-        v = K[1, 1] * camera[..., 1] / z + K[1, 2]
+    u, v, z = _project(points, K, T_camera_from_world)
     return np.stack([u, v], axis=-1), z
+
+
+def _project(points: np.ndarray, K: np.ndarray, T_camera_from_world: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Pixel columns, rows and camera depths ``(...)`` of world points ``(..., 3)``, views of one array."""
+    # A contiguous rotation and in-place arithmetic: several times faster on large point sets.
+    camera = points @ np.ascontiguousarray(T_camera_from_world[:3, :3].T)
+    camera += T_camera_from_world[:3, 3]
+    u, v, z = camera[..., 0], camera[..., 1], camera[..., 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u *= K[0, 0]
+        u /= z
+        u += K[0, 2]
+        v *= K[1, 1]
+        v /= z
+        v += K[1, 2]
+    return u, v, z
 
 
 def rasterize(
@@ -342,25 +354,86 @@ def rasterize(
 
     Pieces with any point closer to the camera plane than :data:`MIN_DEPTH_M` are left out.
     """
-    frames = np.arange(len(posed)) if frames is None else np.asarray(frames)
+    window, (x0, y0, x1, y1) = rasterize_window(posed, K, T_camera_from_world, width, height, frames, pieces)
+    masks = np.zeros((len(window), height, width), dtype=bool)
+    masks[:, y0:y1, x0:x1] = window.view(bool)
+    return masks
+
+
+def rasterize_window(
+    posed: PosedRobot,
+    K: np.ndarray,
+    T_camera_from_world: np.ndarray,
+    width: int,
+    height: int,
+    frames: np.ndarray | None = None,
+    pieces: np.ndarray | None = None,
+    value: int = 1,
+    include: tuple[int, int, int, int] | None = None,
+    align: int = 1,
+) -> tuple[np.ndarray, tuple[int, int, int, int]]:
+    """:func:`rasterize`'s silhouettes inside the smallest window of the image that holds all of them.
+
+    The image outside the window is empty; inside it the pixels are exactly :func:`rasterize`'s. The
+    points of every frame are projected at once, and pieces behind the camera or outside the image
+    cost nothing; each drawn piece is the convex hull of its projected points, filled.
+
+    Args:
+        posed: The posed robot.
+        K: Intrinsics for an image of ``width`` x ``height``.
+        T_camera_from_world: Camera pose (4, 4).
+        width: Image width, pixels.
+        height: Image height, pixels.
+        frames: Frames of ``posed`` to draw (default all).
+        pieces: ``(K,)`` bool, which pieces to draw (default all).
+        value: Value of silhouette pixels (uint8).
+        include: A box ``(x0, y0, x1, y1)`` the window must also hold.
+        align: The window's corners are multiples of this (within the image, whose size should be too).
+
+    Returns:
+        ``(F, y1 - y0, x1 - x0)`` uint8 masks and the window ``(x0, y0, x1, y1)``, pixels.
+    """
+    points = posed.points if frames is None else posed.points[np.asarray(frames)]
+    count = len(points)
     starts = posed.piece_slices[:, 0]
-    selected = np.ones(len(starts), dtype=bool) if pieces is None else np.asarray(pieces, dtype=bool)
-    masks = np.zeros((len(frames), height, width), dtype=np.uint8)
+    u, v, z = _project(points, K, T_camera_from_world)
+    # Per piece and frame at once: nearest depth and bounding box.
+    near = np.minimum.reduceat(z, starts, axis=1)
+    u_min, u_max = np.minimum.reduceat(u, starts, axis=1), np.maximum.reduceat(u, starts, axis=1)
+    v_min, v_max = np.minimum.reduceat(v, starts, axis=1), np.maximum.reduceat(v, starts, axis=1)
+    draw = (near >= MIN_DEPTH_M) & (u_max >= 0) & (u_min < width) & (v_max >= 0) & (v_min < height)
+    if pieces is not None:
+        draw &= np.asarray(pieces, dtype=bool)
+    box = [width, height, 0, 0]
+    if draw.any():
+        # Filled pixels lie within a pixel of their vertices' bounding box (2 px kept for safety).
+        box = [
+            max(0, int(np.floor(u_min[draw].min())) - 2),
+            max(0, int(np.floor(v_min[draw].min())) - 2),
+            min(width, int(np.ceil(u_max[draw].max())) + 3),
+            min(height, int(np.ceil(v_max[draw].max())) + 3),
+        ]
+    if include is not None:
+        box = [min(box[0], include[0]), min(box[1], include[1]), max(box[2], include[2]), max(box[3], include[3])]
+    if box[2] <= box[0] or box[3] <= box[1]:
+        box = [0, 0, 0, 0]
+    x0, y0 = box[0] - box[0] % align, box[1] - box[1] % align
+    x1, y1 = min(width, -(-box[2] // align) * align), min(height, -(-box[3] // align) * align)
+    masks = np.zeros((count, y1 - y0, x1 - x0), dtype=np.uint8)
     shift = 3  # sub-pixel vertex positions: 1/8 px
-    scale = float(1 << shift)
-    for i, t in enumerate(frames):
-        uv, z = project_points(posed.points[t], K, T_camera_from_world)
-        # Per piece at once: nearest depth and bounding box, so that pieces behind the camera or
-        # outside the image cost nothing in the Python loop below.
-        near = np.minimum.reduceat(z, starts)
-        u_min, u_max = np.minimum.reduceat(uv[:, 0], starts), np.maximum.reduceat(uv[:, 0], starts)
-        v_min, v_max = np.minimum.reduceat(uv[:, 1], starts), np.maximum.reduceat(uv[:, 1], starts)
-        draw = selected & (near >= MIN_DEPTH_M) & (u_max >= 0) & (u_min < width) & (v_max >= 0) & (v_min < height)
-        # Clipping would change a hull's shape; only guard the fixed-point range.
-        fixed = np.round(np.clip(uv, -1e5, 1e5) * scale).astype(np.int32)
-        for start, stop in posed.piece_slices[draw].tolist():
-            cv2.fillConvexPoly(masks[i], cv2.convexHull(fixed[start:stop]), 1, lineType=cv2.LINE_8, shift=shift)
-    return masks.astype(bool)
+    # Clipping would change a hull's shape; only guard the fixed-point range. Moving the origin to the
+    # window's corner is an exact integer translation: the same pixels, clipped only at the image's edges.
+    uv = np.stack([u, v], axis=-1)
+    fixed = np.round(np.clip(uv, -1e5, 1e5, out=uv) * float(1 << shift)).astype(np.int32)
+    fixed -= np.array([x0 << shift, y0 << shift], dtype=np.int32)
+    slices = posed.piece_slices.tolist()
+    fill, hull, line = cv2.fillConvexPoly, cv2.convexHull, cv2.LINE_8
+    for i in np.flatnonzero(draw.any(axis=1)).tolist():
+        canvas, vertices = masks[i], fixed[i]
+        for k in np.flatnonzero(draw[i]).tolist():
+            start, stop = slices[k]
+            fill(canvas, hull(vertices[start:stop]), value, lineType=line, shift=shift)
+    return masks, (x0, y0, x1, y1)
 
 
 def render_robot(
@@ -397,7 +470,7 @@ def render_robot(
                 scene.data.qpos[finger_adr] = finger_qpos(finger_values, gripper[t])
             scene.data.qpos[scene.arm_qpos_adr] = arm_qpos[t]
             mujoco.mj_forward(scene.model, scene.data)
-            layer = scene.render("calib", hide_table=True)
+            layer = scene.render("calib", hide_table=True, rgb=images is not None)  # masks only: one pass
             masks[t] = layer["robot_mask"]
             if images is not None:
                 images[t] = layer["rgb"]

@@ -27,6 +27,7 @@ from dataclasses import asdict, dataclass
 import cv2
 import numpy as np
 
+from rebot_lerobot.calibrate.framewise import dilate_sparse, parallel_frames
 from rebot_lerobot.errors import RebotError
 
 
@@ -295,16 +296,14 @@ def refine_robot_region(
     T, H, W = region.shape
     band_px = max(2, round(band_fraction * float(np.hypot(H, W))))
     kernel = _disk(band_px)
-    out = np.zeros_like(region)
-    for t in range(T):
+
+    def refine(t: int) -> np.ndarray:
         if not twin_masks[t].any():
-            out[t] = region[t]
-            continue
-        band = cv2.dilate(twin_masks[t].astype(np.uint8), kernel) > 0
+            return region[t]
+        band = dilate_sparse(twin_masks[t], kernel)
         seed = band & (region[t] | (twin_masks[t] & robot_coloured(video[t], robot_type)))
         if seed.sum() < 20 or (band & ~seed).sum() < 20:
-            out[t] = region[t] & band
-            continue
+            return region[t] & band
         ys, xs = np.nonzero(band)
         y0, y1 = max(0, ys.min() - 4), min(H, ys.max() + 5)
         x0, x1 = max(0, xs.min() - 4), min(W, xs.max() + 5)
@@ -313,10 +312,18 @@ def refine_robot_region(
         labels[seed[y0:y1, x0:x1]] = cv2.GC_PR_FGD
         image = np.ascontiguousarray(video[t, y0:y1, x0:x1, ::-1])
         background_model, foreground_model = np.zeros((1, 65)), np.zeros((1, 65))
-        cv2.setRNGSeed(t)  # GrabCut's k-means start draws from OpenCV's global RNG: same input, same region
+        # GrabCut's k-means start draws from OpenCV's RNG, which is per thread: seeded here, in the
+        # thread that runs it, the same input gives the same region.
+        cv2.setRNGSeed(t)
         cv2.grabCut(image, labels, None, background_model, foreground_model, iterations, cv2.GC_INIT_WITH_MASK)
-        out[t, y0:y1, x0:x1] = (labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)
-    return out
+        out = np.zeros((H, W), dtype=bool)
+        out[y0:y1, x0:x1] = (labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)
+        return out
+
+    if T == 0:
+        return np.zeros_like(region)
+    # GrabCut dominates and releases the GIL: two frames at a time.
+    return np.stack(parallel_frames(refine, T)).astype(region.dtype, copy=False)
 
 
 def unobservable_mask(
@@ -333,9 +340,7 @@ def unobservable_mask(
     scale = min(1.0, 320 / max(H, W))
     w, h = max(8, round(W * scale)), max(8, round(H * scale))
     small = np.stack([cv2.resize(f, (w, h), interpolation=cv2.INTER_AREA) for f in video]).astype(np.float32)
-    hidden = np.stack(
-        [cv2.resize((cv2.dilate(m.astype(np.uint8), kernel) > 0).astype(np.uint8), (w, h)) > 0 for m in twin_masks]
-    )
+    hidden = np.stack([cv2.resize(dilate_sparse(m, kernel).astype(np.uint8), (w, h)) > 0 for m in twin_masks])
     samples = np.where(hidden[..., None], np.nan, small)
     seen = ~hidden.all(axis=0)
     background = np.where(seen[..., None], np.nanmedian(np.where(seen[None, ..., None], samples, 0), axis=0), 255)

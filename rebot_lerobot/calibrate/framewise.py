@@ -1,0 +1,36 @@
+"""Per-frame helpers of the evidence: a dilation computed only where a mask is, work on two threads."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+
+import cv2
+import numpy as np
+
+
+def dilate_sparse(mask: np.ndarray, kernel: np.ndarray) -> np.ndarray:
+    """``(H, W)`` bool: ``cv2.dilate`` of a bool mask by ``kernel``, computed only around the mask's pixels.
+
+    Exactly the full-image dilation: outside the mask's bounding box grown by the kernel's reach nothing is
+    set, and inside it every output pixel sees the same input (what lies beyond is empty either way).
+    """
+    out = np.zeros(mask.shape, dtype=bool)
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if not len(rows):
+        return out
+    ry, rx = kernel.shape[0] // 2 + 1, kernel.shape[1] // 2 + 1
+    y0, y1 = max(0, rows[0] - ry), min(mask.shape[0], rows[-1] + ry + 1)
+    x0, x1 = max(0, cols[0] - rx), min(mask.shape[1], cols[-1] + rx + 1)
+    out[y0:y1, x0:x1] = cv2.dilate(mask[y0:y1, x0:x1].astype(np.uint8), kernel) > 0
+    return out
+
+
+def parallel_frames[R](work: Callable[[int], R], count: int) -> list[R]:
+    """``[work(t) for t in range(count)]`` on up to two threads (OpenCV releases the GIL; order kept)."""
+    workers = min(2, os.cpu_count() or 1, count)
+    if workers <= 1:
+        return [work(t) for t in range(count)]
+    with ThreadPoolExecutor(workers) as pool:
+        return list(pool.map(work, range(count)))
