@@ -22,7 +22,6 @@ from __future__ import annotations
 from typing import Any, ClassVar
 
 import gymnasium as gym
-import mujoco
 import numpy as np
 
 from lerobot_env_rebot.errors import ActionError, EnvError
@@ -32,7 +31,7 @@ from lerobot_env_rebot.scene_setup import TaskScene, build_task_scene
 from lerobot_env_rebot.success import evaluate
 from lerobot_env_rebot.tasks import TaskSpec, task_spec
 from rebot_lerobot.geometry import rpy_to_matrix
-from rebot_lerobot.replay.controller import ActionExecutor, PoseIK
+from rebot_lerobot.replay.controller import ActionExecutor, PoseIK, move_arm_to
 from rebot_lerobot.synth.composite import CompositeConfig, appearance_gain, composite_frame
 
 WORKSPACE_LOW_M = np.array([0.08, -0.35, -0.02])
@@ -204,15 +203,7 @@ class TabletopEnv(gym.Env):
         return executor.qpos
 
     def _move_to(self, arm_target: np.ndarray, closure: float) -> None:
-        # As ReplayEnv does: ramp the joint targets over 60 % of the step, then hold, so the PD loop
-        # has caught up when the frame is taken and a held object is not flung.
-        start = self.scene.data.ctrl[self.scene.arm_actuator_ids].copy()
-        self.scene.set_gripper(closure)
-        chunks, ramp_chunks = 10, 6
-        per_chunk = max(1, self._substeps // chunks)
-        for k in range(1, chunks + 1):
-            self.scene.set_arm_target(start + (arm_target - start) * min(1.0, k / ramp_chunks))
-            mujoco.mj_step(self.scene.model, self.scene.data, nstep=per_chunk)
+        move_arm_to(self.scene, arm_target, closure, self._substeps)  # as ReplayEnv drives the twin
 
     def _render_frame(self, camera: str) -> np.ndarray:
         background = self.look.backgrounds.get(camera)

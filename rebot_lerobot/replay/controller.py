@@ -210,3 +210,26 @@ class ActionExecutor:
         result = self.ik.solve(self.target_position, self.target_rotation, self.qpos)
         self.qpos = result.qpos
         return result
+
+
+def move_arm_to(scene: Scene, arm_target: np.ndarray, closure: float, substeps: int) -> None:
+    """Step the physics over one frame period while the arm's joint targets ramp to ``arm_target`` (rad).
+
+    The targets are interpolated over the period, as the real robot's controller does, instead of
+    jumping: a jump would fling a held object. The ramp ends at 60 % of the period and the rest holds
+    the target, so the PD loop has caught up by the time the frame is taken (a recording's state is
+    measured then too).
+
+    Args:
+        scene: The twin.
+        arm_target: Arm joint targets at the end of the period, radians.
+        closure: Gripper command, 0 = open .. 1 = closed.
+        substeps: Physics steps in one frame period.
+    """
+    start = scene.data.ctrl[scene.arm_actuator_ids].copy()
+    scene.set_gripper(closure)
+    chunks, ramp_chunks = 10, 6
+    per_chunk = max(1, substeps // chunks)
+    for k in range(1, chunks + 1):
+        scene.set_arm_target(start + (arm_target - start) * min(1.0, k / ramp_chunks))
+        mujoco.mj_step(scene.model, scene.data, nstep=per_chunk)

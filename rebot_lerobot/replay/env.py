@@ -33,6 +33,7 @@ from rebot_lerobot.geometry import matrix_to_rpy, rpy_to_matrix
 from rebot_lerobot.replay.controller import (
     ActionExecutor,
     TrackedTrajectory,
+    move_arm_to,
     rotation_error_rad,
     track_states,
 )
@@ -362,17 +363,7 @@ class ReplayEnv(gym.Env):
         return closure
 
     def _move_to(self, arm_target: np.ndarray, closure: float) -> None:
-        # Interpolate the joint targets over the frame period, as the real robot's controller does,
-        # instead of jumping: a jump would fling a held object.
-        # The ramp ends at 60 % of the period and the rest holds the target, so the PD loop has
-        # caught up by the time the frame is taken (the recording's state is measured then too).
-        start = self.scene.data.ctrl[self.scene.arm_actuator_ids].copy()
-        self.scene.set_gripper(closure)
-        chunks, ramp_chunks = 10, 6
-        per_chunk = max(1, self._substeps // chunks)
-        for k in range(1, chunks + 1):
-            self.scene.set_arm_target(start + (arm_target - start) * min(1.0, k / ramp_chunks))
-            mujoco.mj_step(self.scene.model, self.scene.data, nstep=per_chunk)
+        move_arm_to(self.scene, arm_target, closure, self._substeps)
 
     def object_center(self) -> np.ndarray | None:
         if OBJECT_BODY not in self.scene.object_body_ids:
