@@ -16,7 +16,11 @@ def test_stage_seconds_since_a_snapshot() -> None:
     with pytest.raises(ValueError), stage("test sleep"):
         time.sleep(0.01)
         raise ValueError("a failing stage still counts its time")
+    middle = stage_totals()
+    with stage("test other"):
+        time.sleep(0.01)
     spent = stage_seconds_since(before)
     assert spent["test sleep"] == pytest.approx(0.03, abs=0.02)
-    assert "variant render" not in spent  # stages that took no time since the snapshot are left out
+    # From a later snapshot, only what came after it: the earlier stage is left out, not counted as zero.
+    assert set(stage_seconds_since(middle)) == {"test other"}
     assert stage_seconds_since(stage_totals()) == {}

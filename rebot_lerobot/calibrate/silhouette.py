@@ -343,16 +343,8 @@ def rasterize(
 ) -> np.ndarray:
     """Robot silhouettes ``(F, height, width)`` bool for a camera with intrinsics ``K`` at that size.
 
-    Args:
-        posed: The posed robot.
-        K: Intrinsics for an image of ``width`` x ``height``.
-        T_camera_from_world: Camera pose (4, 4).
-        width: Image width, pixels.
-        height: Image height, pixels.
-        frames: Frames of ``posed`` to draw (default all).
-        pieces: ``(K,)`` bool, which pieces to draw (default all).
-
-    Pieces with any point closer to the camera plane than :data:`MIN_DEPTH_M` are left out.
+    The full-image form of :func:`rasterize_window` (same arguments). Pieces with any point closer to the
+    camera plane than :data:`MIN_DEPTH_M` are left out.
     """
     window, (x0, y0, x1, y1) = rasterize_window(posed, K, T_camera_from_world, width, height, frames, pieces)
     masks = np.zeros((len(window), height, width), dtype=bool)
