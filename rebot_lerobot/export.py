@@ -16,6 +16,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from rebot_lerobot.cli import add_config_arguments, config_overrides
 from rebot_lerobot.errors import RebotError
 from rebot_lerobot.sinks.lerobot import read_provenance
 from rebot_lerobot.sinks.rlds import RLDSExportConfig, RLDSExportSummary, RLDSSink
@@ -59,21 +60,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     rlds = sub.add_parser("rlds", help="TFDS RLDS (Octo / OpenVLA), Bridge keys")
     rlds.add_argument("dataset", help="LeRobot v3 dataset folder or Hub repo id")
     rlds.add_argument("--out", type=Path, required=True, help="output root; the dataset goes to OUT/<name>/<version>")
-    rlds.add_argument("--name", default=None, help="TFDS dataset name (default: the dataset folder's name)")
-    rlds.add_argument("--split", default="train", help="split name (default train)")
     rlds.add_argument("--episodes", default=None, help="selection, e.g. '0:10', '3', '0,2,5' (default all)")
-    rlds.add_argument("--jpeg-quality", type=int, default=95, help="JPEG quality 1-100 (default 95)")
-    rlds.add_argument("--episodes-per-shard", type=int, default=64, help="episodes per TFRecord file (default 64)")
-    rlds.add_argument("--overwrite", action="store_true", help="replace an existing export")
+    add_config_arguments(rlds, RLDSExportConfig)
     args = parser.parse_args(argv)
-    name = args.name or Path(str(args.dataset)).name.replace("-", "_")
-    config = RLDSExportConfig(
-        name=name,
-        split=args.split,
-        jpeg_quality=args.jpeg_quality,
-        episodes_per_shard=args.episodes_per_shard,
-        overwrite=args.overwrite,
-    )
+    given = {k: v for k, v in config_overrides(args, RLDSExportConfig).items() if v is not None}
+    given.setdefault("name", Path(str(args.dataset)).name.replace("-", "_"))
+    config = RLDSExportConfig(**given)  # type: ignore[arg-type]
     try:
         summary = export_rlds(args.dataset, args.out, config, parse_episode_selection(args.episodes))
     except RebotError as exc:

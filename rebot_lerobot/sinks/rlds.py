@@ -29,7 +29,7 @@ import math
 import re
 import shutil
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
@@ -46,23 +46,16 @@ FILEPATH_TEMPLATE = "{DATASET}-{SPLIT}.{FILEFORMAT}-{SHARD_X_OF_Y}"
 
 @dataclass(frozen=True)
 class RLDSExportConfig:
-    """How an RLDS export is written.
+    """How an RLDS export is written; each field's help (``metadata``) is also its ``export`` flag's."""
 
-    Attributes:
-        name: TFDS dataset name (folder and file prefix), e.g. ``rebot_bridge``.
-        version: TFDS version folder.
-        split: Split name of every episode.
-        jpeg_quality: JPEG quality 1-100 of the frames (95: about 40 dB PSNR on video frames).
-        episodes_per_shard: Episodes per TFRecord file.
-        overwrite: Replace an existing export.
-    """
-
-    name: str = "rebot_dataset"
-    version: str = "1.0.0"
-    split: str = "train"
-    jpeg_quality: int = 95
-    episodes_per_shard: int = 64
-    overwrite: bool = False
+    name: str = field(default="rebot_dataset", metadata={
+        "help": "TFDS dataset name, folder and file prefix (default: the dataset folder's name)"})  # fmt: skip
+    version: str = field(default="1.0.0", metadata={"help": "TFDS version folder", "cli": False})
+    split: str = field(default="train", metadata={"help": "split name of every episode (default train)"})
+    jpeg_quality: int = field(default=95, metadata={
+        "help": "JPEG quality 1-100 of the frames (default 95: about 40 dB PSNR on video frames)"})  # fmt: skip
+    episodes_per_shard: int = field(default=64, metadata={"help": "episodes per TFRecord file (default 64)"})
+    overwrite: bool = field(default=False, metadata={"help": "replace an existing export"})
 
 
 @dataclass(frozen=True)
