@@ -24,7 +24,7 @@ import json
 import logging
 import random
 import shutil
-from collections import defaultdict
+from collections import Counter, defaultdict
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -226,7 +226,7 @@ def mix(config: MixConfig) -> MixSummary:
             out=out,
             real=len(real_keep),
             synthetic=len(synthetic_keep),
-            synthetic_per_task=_count([synthetic_tasks[i] for i in synthetic_keep]),
+            synthetic_per_task=dict(sorted(Counter(synthetic_tasks[i] for i in synthetic_keep).items())),
         )
         record = {**asdict(config), **asdict(summary)}
         (assembled / MIX_FILE).write_text(json.dumps(record, indent=2, default=str) + "\n")
@@ -248,13 +248,6 @@ def mix(config: MixConfig) -> MixSummary:
     return summary
 
 
-def _count(items: Sequence[str]) -> dict[str, int]:
-    counts: dict[str, int] = defaultdict(int)
-    for item in items:
-        counts[item] += 1
-    return dict(sorted(counts.items()))
-
-
 def _write_provenance(root: Path, parts: Sequence[tuple[str, Path, Path, list[int]]]) -> None:
     """One provenance line per episode of the mix, in episode order (real, then synthetic)."""
     lines = []
@@ -269,8 +262,3 @@ def _write_provenance(root: Path, parts: Sequence[tuple[str, Path, Path, list[in
     with (root / PROVENANCE_FILE).open("w") as stream:
         for index, record in enumerate(lines):
             stream.write(json.dumps({"episode_index": index, **record}, default=str) + "\n")
-
-
-def read_mix_provenance(root: str | Path) -> list[dict]:
-    """The provenance lines of a mix (``origin``, ``mix_source`` and the source's own record)."""
-    return read_provenance(root)

@@ -10,7 +10,6 @@ import torch
 
 from policies import HubWeightsUnavailableError, RecipeError
 from policies.finetune import FinetuneConfig, command, main, prepare
-from policies.mix import read_mix_provenance
 from policies.recipes import (
     RECIPES,
     check_dataset,
@@ -20,6 +19,7 @@ from policies.recipes import (
     parse_train_config,
     read_dataset_features,
 )
+from rebot_lerobot.sinks.lerobot import read_provenance
 from tests.training_data import pushed_dataset, small_dataset
 
 TRAIN_2_STEPS = ["--steps=2", "--batch_size=2", "--log_freq=1", "--policy.device=cpu", "--num_workers=0"]
@@ -144,6 +144,6 @@ def test_from_scratch_trains_on_a_real_synthetic_mix(tmp_path_factory: pytest.Te
     args = ["from-scratch", "--dataset", str(rebot), "--real", str(sample), "--ratio", "0.5", "--output", str(output)]
     assert main([*args, "--", *TRAIN_2_STEPS]) == 0
     mixed = output.with_name("run-mix")
-    assert [r["origin"] for r in read_mix_provenance(mixed)] == ["real", "real", "synthetic"]
+    assert [r["origin"] for r in read_provenance(mixed)] == ["real", "real", "synthetic"]
     action = _predict(output, mixed)
     assert action.shape == (1, 7) and torch.isfinite(action).all()

@@ -9,7 +9,8 @@ import pytest
 from lerobot.datasets import LeRobotDataset
 
 from policies import MixError
-from policies.mix import MixConfig, _feature_mismatch, mix, read_mix_provenance, select_synthetic
+from policies.mix import MixConfig, _feature_mismatch, mix, select_synthetic
+from rebot_lerobot.sinks.lerobot import read_provenance
 from rebot_lerobot.sources.lerobot import LeRobotSource
 from tests.training_data import small_dataset
 
@@ -41,7 +42,7 @@ def test_mix_keeps_ratio_budget_and_provenance(datasets: tuple[Path, Path], tmp_
     assert sum(summary.synthetic_per_task.values()) == 3 and max(summary.synthetic_per_task.values()) == 2
     merged = LeRobotDataset(f"local/{out.name}", root=out)
     assert merged.meta.total_episodes == 7
-    records = read_mix_provenance(out)
+    records = read_provenance(out)
     assert [r["origin"] for r in records] == ["real"] * 4 + ["synthetic"] * 3
     assert [r["episode_index"] for r in records] == list(range(7))
     assert [r["mix_source"]["episode_index"] for r in records[:4]] == [0, 1, 2, 3]
