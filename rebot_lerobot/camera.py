@@ -192,3 +192,42 @@ def droid_camera(pose6: np.ndarray, width: int, height: int, origin: str) -> Cam
         )  # fmt: skip
     except CameraError:
         return None
+
+
+def pose_error(found: CameraCalibration, truth: CameraCalibration) -> tuple[float, float, float]:
+    """How far ``found`` is from ``truth``: camera position (m), rotation (degrees), focal (fraction of truth's).
+
+    The focal error compares ``fx`` after scaling ``found`` to ``truth``'s frame size.
+    """
+    a, b = found.T_world_from_camera, truth.T_world_from_camera
+    position_m = float(np.linalg.norm(a[:3, 3] - b[:3, 3]))
+    cosine = np.clip((np.trace(a[:3, :3].T @ b[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)
+    fx = found.scaled(truth.width, truth.height).K[0, 0]
+    return position_m, float(np.degrees(np.arccos(cosine))), float(fx / truth.K[0, 0] - 1.0)
+
+
+def perturbed_camera(
+    camera: CameraCalibration,
+    translation_m: float,
+    rotation_degrees: float,
+    rng: np.random.Generator,
+    focal_factor: float = 1.0,
+) -> CameraCalibration:
+    """``camera`` moved by exactly ``translation_m`` and turned by exactly ``rotation_degrees`` (random directions).
+
+    The rotation is about a random axis through the camera centre; the focal lengths are multiplied by
+    ``focal_factor``. Used to start registration from a known distance to the truth.
+    """
+    direction = rng.normal(size=3)
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    angle = np.radians(rotation_degrees)
+    cross = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    turn = np.eye(3) + np.sin(angle) * cross + (1 - np.cos(angle)) * cross @ cross
+    T = camera.T_world_from_camera.copy()
+    T[:3, :3] = turn @ T[:3, :3]
+    T[:3, 3] += translation_m * direction / np.linalg.norm(direction)
+    K = camera.K.copy()
+    K[0, 0] *= focal_factor
+    K[1, 1] *= focal_factor
+    return CameraCalibration(camera.width, camera.height, K, T)

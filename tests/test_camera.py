@@ -7,7 +7,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rebot_lerobot.camera import CameraCalibration, CameraError, camera_from_pose6, droid_camera
+from rebot_lerobot.camera import (
+    CameraCalibration,
+    CameraError,
+    camera_from_pose6,
+    droid_camera,
+    perturbed_camera,
+    pose_error,
+)
 from rebot_lerobot.twin.camera import camera_preset, is_guess, look_at_camera, simplerenv_bridge_camera
 from tests.conftest import shared_path
 
@@ -67,3 +74,19 @@ def test_droid_pose6_camera_and_its_refusals() -> None:
     assert droid_camera(np.full(6, np.nan), 320, 180, origin="x") is None
     with pytest.raises(CameraError, match="6 finite numbers"):
         camera_from_pose6(np.ones(5), np.eye(3), 320, 180)
+
+
+@pytest.mark.parametrize(
+    ("translation_m", "rotation_deg", "focal_factor"), [(0.0, 0.0, 1.0), (0.1, 10.0, 1.2), (0.4, 40.0, 0.8)]
+)
+def test_perturbed_camera_is_exactly_that_far_from_the_original(
+    translation_m: float, rotation_deg: float, focal_factor: float
+) -> None:
+    camera = camera_preset("simplerenv_bridge")
+    moved = perturbed_camera(camera, translation_m, rotation_deg, np.random.default_rng(3), focal_factor)
+    position_m, angle_deg, focal = pose_error(moved, camera)
+    assert position_m == pytest.approx(translation_m, abs=1e-9)
+    assert angle_deg == pytest.approx(rotation_deg, abs=1e-5)
+    assert focal == pytest.approx(focal_factor - 1.0, abs=1e-9)
+    # The focal error is compared at the truth's frame size.
+    assert pose_error(moved.scaled(320, 240), camera)[2] == pytest.approx(focal_factor - 1.0, abs=1e-9)
