@@ -2,9 +2,9 @@
 
 The package is laid out by pipeline stage, and imports go one way only: sources -> twin/replay ->
 calibrate -> background -> synth -> sinks, each stage importing only the record (``episode``,
-``camera``, ``geometry``, ``frames``, ``errors``, ``executor``) and the stages before it, joined by
-``pipeline`` (called by the CLIs ``push`` and ``convert``); no stage imports ``pipeline``, a CLI or a
-later stage.
+``camera``, ``geometry``, ``frames``, ``errors``, ``executor``, ``timing``, ``paths``) and the stages
+before it, joined by ``pipeline`` (called by the CLIs ``push`` and ``convert``); no stage imports
+``pipeline``, a CLI or a later stage.
 """
 
 from rebot_lerobot.episode import ROBOT_TYPES, Episode, Provenance

@@ -13,7 +13,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import re
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -27,6 +26,7 @@ from rebot_lerobot.background.arrays import VideoLike, as_video
 from rebot_lerobot.background.inpaint import Inpainter, TemporalInpainter
 from rebot_lerobot.background.moving import MovingForegroundSegmenter
 from rebot_lerobot.background.segment import Segmenter, SegmentHints
+from rebot_lerobot.paths import episode_folder, safe_component
 from rebot_lerobot.timing import stage
 
 CACHE_VERSION = 1
@@ -41,12 +41,6 @@ def params_hash(segmenter: Segmenter, inpainter: Inpainter) -> str:
         default=str,
     )
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
-
-
-def _safe(part: str) -> str:
-    """A path component: characters outside ``[A-Za-z0-9._-]`` replaced by ``_``."""
-    cleaned = re.sub(r"[^A-Za-z0-9._-]", "_", part).strip(".")
-    return cleaned or "_"
 
 
 @dataclass(frozen=True)
@@ -65,8 +59,7 @@ class CacheKey:
 
     def relative_path(self) -> Path:
         """Path of the entry under the cache root."""
-        episode = Path(*[_safe(p) for p in self.episode.split("/") if p]) if self.episode.strip("/") else Path("_")
-        return episode / _safe(self.camera) / f"{_safe(self.params_hash)}.npz"
+        return episode_folder(self.episode) / safe_component(self.camera) / f"{safe_component(self.params_hash)}.npz"
 
 
 @dataclass

@@ -5,7 +5,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import re
 import tempfile
 from pathlib import Path
 
@@ -14,6 +13,7 @@ import numpy as np
 from rebot_lerobot.calibrate.config import Registration, RegistrationConfig
 from rebot_lerobot.camera import CameraCalibration, CameraError
 from rebot_lerobot.episode import Episode
+from rebot_lerobot.paths import episode_folder, safe_component
 
 CACHE_VERSION = 4
 """Bumped when results change in ways the parameters do not capture."""
@@ -31,10 +31,6 @@ def fingerprint(episode: Episode, camera: str) -> str:
     parts += [str(episode.provenance.source), str(episode.provenance.episode_index), str(extra.get("folder", ""))]
     digest = hashlib.sha256(np.ascontiguousarray(episode.state).tobytes()).hexdigest()[:16]
     return "|".join([*parts, digest])
-
-
-def _safe(part: str) -> str:
-    return re.sub(r"[^A-Za-z0-9._-]", "_", part).strip(".") or "_"
 
 
 class RegistrationCache:
@@ -61,7 +57,7 @@ class RegistrationCache:
         )
         digest = hashlib.sha256(blob.encode()).hexdigest()[:16]
         episode = fingerprints[0].split("|")[0] + (f"+{len(fingerprints) - 1}" if len(fingerprints) > 1 else "")
-        return self.root / Path(*[_safe(p) for p in episode.split("/") if p]) / _safe(camera) / f"{digest}.json"
+        return self.root / episode_folder(episode) / safe_component(camera) / f"{digest}.json"
 
     def read(self, path: Path) -> Registration | None:
         if not path.is_file():

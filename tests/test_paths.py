@@ -1,0 +1,20 @@
+"""Folder names from ids."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from rebot_lerobot.paths import episode_folder, safe_component
+
+
+def test_safe_component_replaces_what_a_file_system_may_not_hold() -> None:
+    assert safe_component("exterior_1_left") == "exterior_1_left"
+    assert safe_component("a b:c*?") == "a_b_c__"
+    assert safe_component("..") == "_"
+    assert safe_component("") == "_"
+
+
+def test_episode_folder_keeps_one_level_per_part() -> None:
+    assert episode_folder("bridge_v2/episode_0") == Path("bridge_v2/episode_0")
+    assert episode_folder("/droid//ep 3/") == Path("droid/ep_3")
+    assert episode_folder("/") == Path("_")
