@@ -46,7 +46,8 @@ $(VENV)/.installed: pyproject.toml envs/pyproject.toml
 	$(PY) -m pip install -q -U pip
 	# torch first, pinned to the build lerobot 0.6.1 accepts (a CUDA wheel; runs on CPU)
 	$(PY) -m pip install -q torch==$(TORCH_VERSION)
-	$(PY) -m pip install -q -e ".[dev,train]"
+	# the project with its test, training and Ray extras (Ray: `push --executor ray`, and its tests run)
+	$(PY) -m pip install -q -e ".[dev,train,ray]"
 	# the evaluation envs (lerobot_env_rebot), a LeRobot env plugin that lerobot-eval finds by its name
 	$(PY) -m pip install -q -e envs
 	$(PY) -m pip check

@@ -13,10 +13,17 @@ ratio end-to-end / floor is taken on the warm one-worker run. ``--k-split`` adds
 source episode with K = 1, 3, 8: per-source-episode seconds (decode, registration, twin render,
 segmentation, inpainting) against per-variant seconds (variant replay, render, composite, encode).
 
+``--executor local ray`` runs every job and worker count on each executor: ``ray`` starts a local Ray
+instance with ``--workers`` CPUs for those runs (or, with ``--ray-address``, uses that cluster as it
+is), so the Ray rows beside the local ones are Ray's overhead on the same machine: starting the
+instance and its worker processes (each imports torch, lerobot and MuJoCo and opens the source),
+shipping jobs and results, and one CPU per task.
+
 Prints a table and, last, one line of JSON with every figure::
 
     MENAGERIE_ROOT=../shared/menagerie MUJOCO_GL=egl HF_HUB_OFFLINE=1 \\
-        .venv/bin/python benchmarks/throughput.py [--jobs bridge droid] [--workers 1 2] [--k-split]
+        .venv/bin/python benchmarks/throughput.py [--jobs bridge droid] [--workers 1 2] [--k-split] \\
+        [--executor local ray]
 """
 
 from __future__ import annotations
@@ -68,14 +75,32 @@ def convert_source(job: str, folder: Path) -> Path:
 
 
 def synth(job: str, source: Path, out: Path, cache: Path, workers: int, per_episode: int = 3,
-          episodes: str | None = None) -> RunSummary:  # fmt: skip
+          episodes: str | None = None, executor: str = "local",
+          ray_address: str | None = None) -> RunSummary:  # fmt: skip
     settings = job_settings(job)
     config = SynthConfig(
         source=str(source), objects=str(settings["objects"]), out=str(out), per_episode=per_episode,
         workers=workers, background_cache=str(cache), episodes=episodes,
         allow_guess_cameras=bool(settings.get("allow_guess_cameras", False)),
+        executor=executor, ray_address=ray_address,
     )  # fmt: skip
     return run(config, progress=False)
+
+
+def start_ray(workers: int, address: str | None) -> None:
+    """A fresh local Ray instance with ``workers`` CPUs (or the cluster at ``address``, once)."""
+    import ray
+
+    if address is not None:
+        if not ray.is_initialized():
+            ray.init(address=address, logging_level="WARNING")
+        return
+    if ray.is_initialized():
+        ray.shutdown()
+    started = time.perf_counter()
+    ray.init(num_cpus=workers, include_dashboard=False, logging_level="WARNING")
+    print(f"ray: local instance with {workers} CPUs started in {time.perf_counter() - started:.1f} s "
+          "(not part of the runs' seconds)", flush=True)  # fmt: skip
 
 
 def stage_seconds(summary: RunSummary) -> dict[str, float]:
@@ -121,10 +146,11 @@ def floor_seconds(source: Path, summary: RunSummary) -> dict[str, float]:
     return {"decode": round(decode, 2), "render": round(render_one_pass, 2), "cameras": cameras_per_frame}
 
 
-def row(job: str, mode: str, workers: int, summary: RunSummary, stages: dict[str, float]) -> dict[str, object]:
+def row(job: str, mode: str, workers: int, summary: RunSummary, stages: dict[str, float],
+        executor: str = "local") -> dict[str, object]:  # fmt: skip
     minutes = summary.seconds / 60
     return {
-        "job": job, "mode": mode, "workers": workers, "episodes": summary.episodes_read,
+        "job": job, "executor": executor, "mode": mode, "workers": workers, "episodes": summary.episodes_read,
         "synthesized": summary.synthesized, "rejected": sum(summary.rejected.values()), "frames": summary.frames,
         "seconds": round(summary.seconds, 1),
         "frames_per_s": round(summary.frames / max(summary.seconds, 1e-9), 2),
@@ -133,19 +159,19 @@ def row(job: str, mode: str, workers: int, summary: RunSummary, stages: dict[str
 
 
 def print_table(rows: list[dict[str, object]]) -> None:
-    columns = ("job", "mode", "workers", "episodes", "synthesized", "rejected", "frames", "seconds", "frames_per_s",
-               "episodes_per_min")  # fmt: skip
+    columns = ("job", "executor", "mode", "workers", "episodes", "synthesized", "rejected", "frames", "seconds",
+               "frames_per_s", "episodes_per_min")  # fmt: skip
     print(" ".join(f"{c[:12]:>12}" for c in columns))
     for r in rows:
         print(" ".join(f"{r[c]!s:>12}" for c in columns))
     print("\nseconds per stage (summed over workers) and share")
     names = [n for n in STAGES if any(r["stages"].get(n) for r in rows)]  # type: ignore[union-attr]
-    print(f"{'run':16} " + " ".join(f"{n[:14]:>14}" for n in names))
+    print(f"{'run':22} " + " ".join(f"{n[:14]:>14}" for n in names))
     for r in rows:
         stages: dict[str, float] = r["stages"]  # type: ignore[assignment]
         total = sum(stages.get(n, 0.0) for n in STAGES) or 1.0
         cells = " ".join(f"{stages.get(n, 0.0):>7.1f} ({100 * stages.get(n, 0.0) / total:>3.0f}%)" for n in names)
-        print(f"{r['job'] + ' ' + r['mode'] + ' w' + str(r['workers']):16} {cells}")
+        print(f"{r['job'] + ' ' + r['executor'] + ' ' + r['mode'] + ' w' + str(r['workers']):22} {cells}")
 
 
 def main() -> None:
@@ -155,6 +181,10 @@ def main() -> None:
     parser.add_argument("--workers", type=int, nargs="*", default=[1, 2])
     parser.add_argument("--k-split", action="store_true", help="also K = 1, 3, 8 on one source episode, warm")
     parser.add_argument("--keep", type=Path, default=None, help="keep outputs here (default: a temporary folder)")
+    parser.add_argument("--executor", nargs="*", default=["local"], choices=("local", "ray"),
+                        help="executors to run each job on (default local); ray: a local Ray instance with "
+                        "--workers CPUs, or --ray-address")  # fmt: skip
+    parser.add_argument("--ray-address", default=None, help="an existing Ray cluster for --executor ray")
     args = parser.parse_args()
     quiet_libraries()
     jobs = args.jobs or (["bridge", "droid"] if (SHARED / "data").is_dir() else ["sample"])
@@ -166,14 +196,17 @@ def main() -> None:
         root.mkdir(parents=True, exist_ok=True)
         for job in jobs:
             source = convert_source(job, root)
-            for workers in args.workers:
-                cache = root / f"{job}_cache_w{workers}"
+            for executor, workers in [(e, w) for e in args.executor for w in args.workers]:
+                if executor == "ray":
+                    start_ray(workers, args.ray_address)
+                cache = root / f"{job}_{executor}_cache_w{workers}"
                 for mode in ("cold", "warm"):
-                    out = root / f"{job}_{mode}_w{workers}"
-                    summary = synth(job, source, out, cache, workers)
-                    rows.append(row(job, mode, workers, summary, stage_seconds(summary)))
-                    print(f"{job} {mode} workers={workers}: {summary.line()}; stages {rows[-1]['stages']}", flush=True)
-                    if mode == "warm" and workers == min(args.workers):
+                    out = root / f"{job}_{executor}_{mode}_w{workers}"
+                    summary = synth(job, source, out, cache, workers, executor=executor, ray_address=args.ray_address)
+                    rows.append(row(job, mode, workers, summary, stage_seconds(summary), executor))
+                    print(f"{job} {executor} {mode} workers={workers}: {summary.line()}; stages {rows[-1]['stages']}",
+                          flush=True)  # fmt: skip
+                    if mode == "warm" and workers == min(args.workers) and executor == args.executor[0]:
                         floor = floor_seconds(source, summary)
                         floor["encode + write"] = rows[-1]["stages"].get("encode + write", 0.0)  # type: ignore[union-attr]
                         floor["total"] = round(floor["decode"] + floor["render"] + floor["encode + write"], 2)
@@ -181,7 +214,7 @@ def main() -> None:
                         floor["floor_frames_per_s"] = round(summary.frames / max(floor["total"], 1e-9), 2)
                         floors[job] = floor
             if args.k_split:
-                cache = root / f"{job}_cache_w{min(args.workers)}"
+                cache = root / f"{job}_{args.executor[0]}_cache_w{min(args.workers)}"
                 splits[job] = []
                 for k in (1, 3, 8):
                     summary = synth(job, source, root / f"{job}_k{k}", cache, 1, per_episode=k, episodes="0")

@@ -12,6 +12,7 @@ from dataclasses import MISSING, dataclass, field
 from pathlib import Path
 
 from rebot_lerobot.errors import RebotError, SourceError
+from rebot_lerobot.executor import EXECUTORS
 
 MODES = ("new", "overwrite", "resume")
 TRACKING = ("state", "action")
@@ -54,6 +55,20 @@ class SynthConfig:
     push: bool = option(False, help="upload to the Hub when done")
     private: bool = option(False, help="private Hub repo")
     workers: int = option(1, help="local worker processes (default 1); episodes are independent")
+    executor: str = option(
+        "local", help="where episodes run: local (this machine, --workers processes; default) or ray (a Ray "
+        "cluster: each source episode a Ray task; needs pip install 'rebot-lerobot[ray]')", choices=EXECUTORS,
+    )  # fmt: skip
+    ray_address: str | None = option(
+        help="with --executor ray: the cluster, 'auto' (started on this machine by ray start --head), "
+        "'host:6379' or 'ray://host:10001'; default RAY_ADDRESS, else a Ray instance started for the run",
+    )  # fmt: skip
+    max_retries: int = option(2, help="with --executor ray: retries of an episode whose task raises or whose "
+                              "worker dies, before it is reported as failed (default 2)")  # fmt: skip
+    staging_root: str | None = option(
+        help="folder that holds the shards before the merge, <out name>.rebot-partial (default: --out's "
+        "folder); with --executor ray, storage every node mounts, like --out and --background-cache",
+    )  # fmt: skip
     mode: str = option("new", help="new, overwrite or resume (flags --overwrite / --resume)", cli=False)
     seed: int = option(0, help="base seed (default 0); each variant's seed derives from it, the episode and k")
     report: str | None = option(help="write an HTML report to this folder")
@@ -103,6 +118,12 @@ class SynthConfig:
             raise PipelineError(f"per_episode must be >= 1, got {self.per_episode}")
         if self.workers < 1:
             raise PipelineError(f"workers must be >= 1, got {self.workers}")
+        if self.executor not in EXECUTORS:
+            raise PipelineError(f"executor must be one of {EXECUTORS}, got {self.executor!r}")
+        if self.ray_address is not None and self.executor != "ray":
+            raise PipelineError("--ray-address needs --executor ray")
+        if self.max_retries < 0:
+            raise PipelineError(f"max_retries must be >= 0, got {self.max_retries}")
         for name, value, allowed in (("mode", self.mode, MODES), ("tracking", self.tracking, TRACKING),
                                      ("background", self.background, BACKGROUNDS)):  # fmt: skip
             if value not in allowed:
@@ -134,6 +155,26 @@ class SynthConfig:
     def cache_root(self) -> Path:
         """Where registrations and backgrounds are cached: ``background_cache``, else ``<out>.rebot-cache``."""
         return Path(self.background_cache) if self.background_cache else Path(self.out + ".rebot-cache")
+
+    def with_absolute_paths(self) -> SynthConfig:
+        """A copy whose local paths are absolute, for workers that do not share this process's folder.
+
+        The source is changed only when it is a path that exists here (else it is a Hub repo id), and
+        ``calibration`` / ``scenes`` only when they name a folder or file.
+        """
+        import dataclasses
+
+        def absolute(value: str | None, must_exist: bool = False, keywords: tuple[str, ...] = ()) -> str | None:
+            if value is None or value in keywords or (must_exist and not Path(value).expanduser().exists()):
+                return value
+            return str(Path(value).expanduser().absolute())
+
+        return dataclasses.replace(
+            self, source=absolute(self.source, must_exist=True), out=absolute(self.out),
+            background_cache=absolute(self.background_cache), report=absolute(self.report),
+            staging_root=absolute(self.staging_root), calibration=absolute(self.calibration, True, ("auto", "preset")),
+            scenes=absolute(self.scenes, True, ("auto", "none")),  # type: ignore[arg-type]
+        )  # fmt: skip
 
     def run_info(self) -> dict[str, object]:
         """What defines the run's output (resume refuses a staging folder made with other values)."""

@@ -18,6 +18,13 @@ so runs shard by episode across processes or a cluster), :func:`process_episode`
    (``sinks.lerobot``; real actions and state).
 
 Rejected replays are counted by reason and skipped. Memory holds one episode at a time.
+
+Every accepted variant is a shard of the staging folder, named by its position (source episode
+position x K + variant), so a run over any executor (``config.executor``: local processes, or Ray
+tasks on a cluster) writes each (source episode, variant) once, in the same place, and the driver
+merges them in that order: the dataset of a run does not depend on where its episodes ran. An
+episode whose job fails for good (Ray, after its retries) is listed in :attr:`RunSummary.failed`;
+nothing is merged then, and ``--resume`` redoes only what is missing.
 """
 
 from __future__ import annotations
@@ -38,7 +45,7 @@ from rebot_lerobot.calibrate.scenes import ScenePlan, plan_scenes
 from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.config import PipelineError, SynthConfig
 from rebot_lerobot.errors import RebotError
-from rebot_lerobot.executor import Executor, LocalExecutor
+from rebot_lerobot.executor import Executor, JobsFailedError, make_executor
 from rebot_lerobot.replay.env import plan_replay
 from rebot_lerobot.replay.twin_render import render_robot_twin
 from rebot_lerobot.sinks.lerobot import LeRobotSink, VideoSettings
@@ -172,14 +179,20 @@ class RunSummary:
     stage_seconds: Counter = field(default_factory=Counter)
     """Seconds per stage (:mod:`rebot_lerobot.timing`), summed over the episodes and the scene registration
     of this process; with worker processes, a sum of their times (more than the wall time)."""
+    failed: list[dict[str, object]] = field(default_factory=list)
+    """Source episodes whose job failed for good: ``{"episode_index", "position", "reason"}``. When any
+    did, no dataset is written (``out`` is ``None``) and the finished shards stay in ``staging``."""
+    staging: Path | None = None
+    """The run's staging folder (kept for ``--resume`` when the run did not finish)."""
 
     def line(self) -> str:
         rejected = ", ".join(f"{reason}: {count}" for reason, count in self.rejected.most_common()) or "none"
         rate = self.frames / self.seconds if self.seconds > 0 else 0.0
         where = str(self.out) if self.out else "no dataset written"
+        failed = f"failed {len(self.failed)}, " if self.failed else ""
         return (
             f"episodes read {self.episodes_read}, synthesized {self.synthesized}, "
-            f"rejected {sum(self.rejected.values())} ({rejected}), frames {self.frames}, "
+            f"rejected {sum(self.rejected.values())} ({rejected}), {failed}frames {self.frames}, "
             f"{self.seconds:.1f} s ({rate:.2f} frames/s) -> {where}"
         )
 
@@ -192,6 +205,7 @@ class RunSummary:
             "frames": self.frames,
             "seconds": round(self.seconds, 2),
             "stage_seconds": {name: round(seconds, 2) for name, seconds in self.stage_seconds.items()},
+            "failed": self.failed,
         }
 
 
@@ -217,7 +231,8 @@ class OpenEpisodeContext:
     def __call__(self) -> EpisodeContext:
         config = self.config
         sink = LeRobotSink(config.out, repo_id=config.repo_id, mode="resume", run_info=config.run_info(),
-                           video=VideoSettings(config.vcodec, config.crf))  # fmt: skip
+                           video=VideoSettings(config.vcodec, config.crf),
+                           staging_root=config.staging_root)  # fmt: skip
         return EpisodeContext(config, open_source(config.source, preset=config.preset), sink, self.scenes,
                               self.report_dir)  # fmt: skip
 
@@ -228,6 +243,12 @@ def episode_task(context: EpisodeContext, job: tuple[int, int]) -> EpisodeOutcom
     return process_episode(
         context.source, index, position, context.config, context.sink, context.report_dir, context.scenes
     )
+
+
+def _failures(exc: JobsFailedError) -> list[dict[str, object]]:
+    """The failed episode jobs ``(position, index)`` of a run, in source order, with their reasons."""
+    failed = [{"episode_index": f.job[1], "position": f.job[0], "reason": f.reason} for f in exc.failures]  # type: ignore[index]
+    return sorted(failed, key=lambda f: f["position"])  # type: ignore[arg-type,return-value]
 
 
 def check_objects(config: SynthConfig) -> None:
@@ -256,23 +277,28 @@ def run(
         config: The run.
         progress: Show progress bars.
         on_episode: Called with each episode's outcome as it finishes.
-        executor: Where episodes (and scene registrations) run; default
-            :class:`~rebot_lerobot.executor.LocalExecutor` with ``config.workers`` processes.
+        executor: Where episodes (and scene registrations) run; default: the one ``config.executor``
+            names (:func:`~rebot_lerobot.executor.make_executor`): ``config.workers`` local processes,
+            or a Ray cluster.
 
     Returns:
         The run summary. ``summary.out`` is ``None`` when every replay was rejected (no dataset is
-        written then: an empty dataset would load but train nothing).
+        written then: an empty dataset would load but train nothing) or when an episode's job failed
+        for good (``summary.failed`` says which and why; finished shards are kept for ``--resume``).
     """
     from tqdm import tqdm
 
     started = time.perf_counter()
     check_objects(config)
-    executor = executor or LocalExecutor(config.workers)
+    if config.executor == "ray":
+        config = config.with_absolute_paths()  # workers on other machines do not share this folder
+    executor = executor or make_executor(config.executor, config.workers, config.ray_address, config.max_retries)
     source = open_source(config.source, preset=config.preset, episodes=parse_episode_selection(config.episodes))
     indices = source.episode_indices()
     sink = LeRobotSink(config.out, repo_id=config.repo_id, mode=config.mode,  # type: ignore[arg-type]
-                       video=VideoSettings(config.vcodec, config.crf), run_info=config.run_info())  # fmt: skip
-    summary = RunSummary(out=sink.out)
+                       video=VideoSettings(config.vcodec, config.crf), run_info=config.run_info(),
+                       staging_root=config.staging_root)  # fmt: skip
+    summary = RunSummary(out=sink.out, staging=sink.staging)
     if sink.already_complete:
         summary.episodes_read = len(indices)
         return summary
@@ -288,23 +314,33 @@ def run(
     jobs = list(enumerate(indices))
     bar = tqdm(total=len(jobs), desc="synthesize", unit="ep", disable=not progress)
     here = EpisodeContext(config, source, sink, scenes, report_dir)
-    for outcome in executor.map(episode_task, jobs, OpenEpisodeContext(config, scenes, report_dir), here):
-        summary.episodes_read += 1
-        summary.synthesized += outcome.written
-        summary.frames += outcome.frames
-        summary.rejected.update(outcome.rejected)
-        summary.stage_seconds.update(outcome.stage_seconds)
-        summary.resumed += outcome.skipped == "already written"
-        summary.outcomes.append(outcome)
-        elapsed = time.perf_counter() - started
-        bar.update()
+    try:
+        for outcome in executor.map(episode_task, jobs, OpenEpisodeContext(config, scenes, report_dir), here):
+            summary.episodes_read += 1
+            summary.synthesized += outcome.written
+            summary.frames += outcome.frames
+            summary.rejected.update(outcome.rejected)
+            summary.stage_seconds.update(outcome.stage_seconds)
+            summary.resumed += outcome.skipped == "already written"
+            summary.outcomes.append(outcome)
+            elapsed = time.perf_counter() - started
+            bar.update()
+            bar.set_postfix(accepted=summary.synthesized, rejected=sum(summary.rejected.values()),
+                            fps=f"{summary.frames / max(elapsed, 1e-6):.1f}")  # fmt: skip
+            if on_episode is not None:
+                on_episode(outcome)
+    except JobsFailedError as exc:
+        summary.failed = _failures(exc)
+        bar.update(len(summary.failed))
         bar.set_postfix(accepted=summary.synthesized, rejected=sum(summary.rejected.values()),
-                        fps=f"{summary.frames / max(elapsed, 1e-6):.1f}")  # fmt: skip
-        if on_episode is not None:
-            on_episode(outcome)
+                        failed=len(summary.failed))  # fmt: skip
     bar.close()
     summary.outcomes.sort(key=lambda o: o.episode_index)
-    if sink.finished_orders():
+    if summary.failed:
+        summary.out = None  # a dataset missing episodes would look complete; --resume redoes only these
+        for failure in summary.failed:
+            logger.error("source episode %s failed: %s", failure["episode_index"], failure["reason"])
+    elif sink.finished_orders():
         sink.finalize()
     else:
         summary.out = None

@@ -4,6 +4,7 @@ Usage::
 
     python -m rebot_lerobot.push --source /tmp/b --objects carrot,green_cube,coke_can --per-episode 3 --out /tmp/rb
     python -m rebot_lerobot.push --config run.yaml --workers 2 --resume
+    python -m rebot_lerobot.push --config run.yaml --executor ray --ray-address auto
 
 SRC is a Hub repo id, a local LeRobot folder, an RLDS folder or a raw sample folder. The config file
 (YAML or JSON) holds the same fields as the flags (see ``rebot_lerobot.config.SynthConfig``, where
@@ -11,7 +12,8 @@ every flag is defined); flags given on the command line override it.
 
 Exit codes: 0 dataset written; 1 bad input or a failed write (finished episodes are kept for
 ``--resume``); 2 every replay was rejected, so no dataset was written; 3 the dataset was written
-but the push failed (it is kept locally).
+but the push failed (it is kept locally); 4 some episodes failed after their retries (``--executor
+ray``): they are named, nothing was merged, and ``--resume`` redoes only them.
 """
 
 from __future__ import annotations
@@ -67,6 +69,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     print(json.dumps(summary.to_json()) if args.json else summary.line())
+    if summary.failed:
+        for failure in summary.failed:
+            print(f"failed: source episode {failure['episode_index']}: {failure['reason']}", file=sys.stderr)
+        print(
+            f"{len(summary.failed)} episode(s) failed: no dataset was written; the finished shards are kept in "
+            f"{summary.staging}: run again with --resume to redo only the failed ones",
+            file=sys.stderr,
+        )
+        return 4
     if summary.out is None:
         print("every replay was rejected: no dataset was written (see the reasons above)", file=sys.stderr)
         return 2

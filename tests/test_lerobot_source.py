@@ -133,3 +133,39 @@ def test_lerobot_droid_port_loads_with_its_extrinsics(tmp_path: Path) -> None:
     # The recorded extrinsics name the camera placement (sources/scenes.py); none when they are unknown.
     assert episode.scene_id == scene_from_extrinsics(episode.calibration) and episode.scene_id is not None
     assert source.load(1).scene_id is None
+
+
+def test_a_selection_opens_only_its_episodes_files(bridge_samples: Path, tmp_path: Path) -> None:
+    """Two episodes of a dataset whose episodes lie in files of their own: the other files are never
+    opened (they are overwritten with garbage here, which any read of them would fail on)."""
+    from lerobot.datasets import LeRobotDatasetMetadata
+    from lerobot.datasets.aggregate import aggregate_datasets
+
+    samples = SamplesSource(bridge_samples)
+    sink = LeRobotSink(tmp_path / "unused", video=VideoSettings("h264", crf=18))
+    for index in samples.episode_indices():
+        sink.write(samples.load(index), index)
+    root = tmp_path / "multi"
+    shards = [sink.shard_dir(order) for order in sink.finished_orders()]
+    # Files far smaller than one episode: lerobot starts a new data and video file for every episode.
+    aggregate_datasets(repo_ids=["local/multi"] * len(shards), aggr_repo_id="local/multi", roots=shards,
+                       aggr_root=root, data_files_size_in_mb=1e-9, video_files_size_in_mb=1e-9)  # fmt: skip
+    meta = LeRobotDatasetMetadata("local/multi", root=root)
+    files = {
+        i: {meta.get_data_file_path(i), meta.get_video_file_path(i, "observation.images.image_0")} for i in range(4)
+    }
+    assert len(set().union(*files.values())) == 8  # one data file and one video file per episode
+    for index in (0, 2):
+        for relative in files[index]:
+            (root / relative).write_bytes(b"not a parquet or mp4 file")
+    source = LeRobotSource(root, episodes=[1, 3])
+    assert source.episode_indices() == [1, 3]
+    for index in (1, 3):
+        episode, original = source.load(index), samples.load(index)
+        np.testing.assert_allclose(episode.action, original.action, atol=1e-6)
+        np.testing.assert_allclose(episode.state, original.state, atol=1e-6)
+        assert episode.instruction == original.instruction
+        frames = np.stack(list(episode.cameras["image_0"]))
+        assert psnr(frames, np.stack(list(original.cameras["image_0"]))) > 30
+    with pytest.raises(Exception, match="episode_0"):
+        source.load(0)  # not selected, and its files are garbage: reading it fails, naming it

@@ -1,19 +1,24 @@
 """The one LeRobot v3 writer: atomic, resumable, shardable by episode.
 
 Every episode is first written as its own small LeRobot dataset (a *shard*) inside a staging folder
-next to the output, ``<out>.rebot-partial/shards/<order>/``, through lerobot's own
-``LeRobotDataset.create / add_frame / save_episode / finalize``. A shard counts as finished only
-once its marker ``rebot_shard.json`` exists, written after ``finalize``. :meth:`LeRobotSink.finalize`
-merges the finished shards in order with lerobot's ``aggregate_datasets`` (videos are concatenated
-by stream copy, not re-encoded), checks that the result loads, and only then moves it to ``<out>``.
+next to the output, ``<out>.rebot-partial/shards/<order>/`` (or under another folder, ``staging_root``,
+e.g. storage every node of a cluster mounts), through lerobot's own
+``LeRobotDataset.create / add_frame / save_episode / finalize``. A shard is written under a temporary
+name (``shards/.<order>.tmp-<unique>/``), gets its marker ``rebot_shard.json`` after ``finalize``, and
+only then is renamed to ``shards/<order>/``: a shard under its final name is always complete, and when
+two attempts write the same episode (a retried task whose first attempt was not dead after all), the
+first rename wins and the other copy is dropped. :meth:`LeRobotSink.finalize` merges the finished
+shards in order with lerobot's ``aggregate_datasets`` (videos are concatenated by stream copy, not
+re-encoded), writes their markers as ``meta/rebot_episodes.jsonl`` (one record per merged episode, with
+its episode index), checks that the result loads, and only then moves it to ``<out>``.
 
 Consequences:
     * An interrupted run never leaves anything at ``<out>``: at worst a staging folder, which
       ``--resume`` continues from (finished shards are kept, a half-written one is redone) and
       ``--overwrite`` discards.
     * An existing dataset at ``<out>`` is replaced only after the new one is complete.
-    * Shards are independent, so worker processes (or Ray tasks) can write them in parallel and one
-      process finalizes.
+    * Shards are independent, so worker processes (or Ray tasks on other machines) can write them in
+      parallel and one process finalizes.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ import logging
 import os
 import shutil
 import time
+import uuid
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,9 +49,11 @@ PROVENANCE_FILE = "meta/rebot_episodes.jsonl"
 """Per-episode provenance of the final dataset, one JSON object per line, in episode order."""
 
 
-def staging_dir_for(out: Path) -> Path:
-    """The staging folder used while writing ``out``."""
-    return out.with_name(out.name + STAGING_SUFFIX)
+def staging_dir_for(out: Path, root: str | Path | None = None) -> Path:
+    """The staging folder used while writing ``out``: next to it, or in ``root`` when given."""
+    if root is None:
+        return out.with_name(out.name + STAGING_SUFFIX)
+    return Path(root).expanduser().absolute() / (out.name + STAGING_SUFFIX)
 
 
 def is_lerobot_dataset(path: Path) -> bool:
@@ -183,7 +191,8 @@ def episode_frames(episode: Episode, spec: DatasetSpec) -> Iterator[dict]:
 
 
 def _write_json_atomic(path: Path, data: object) -> None:
-    tmp = path.with_name(path.name + ".tmp")
+    # A name of its own per writer: worker processes may write the same file (the manifest) at once.
+    tmp = path.with_name(f"{path.name}.{os.getpid()}-{uuid.uuid4().hex[:8]}.tmp")
     tmp.write_text(json.dumps(data, indent=2, default=_json_default))
     os.replace(tmp, path)
 
@@ -218,6 +227,8 @@ class LeRobotSink:
         run_info: What produced the episodes (source, selection, options). Stored in the staging
             folder; ``resume`` refuses a staging folder started with different ``run_info``, since
             mixing the episodes of two runs would give a dataset neither run asked for.
+        staging_root: Folder that holds the staging folder ``<out name>.rebot-partial`` (default:
+            ``out``'s parent). Every process writing shards must see the same folder.
 
     Raises:
         SinkError: ``out`` or a staging folder exists and ``mode`` does not say what to do with it,
@@ -231,13 +242,14 @@ class LeRobotSink:
         mode: WriteMode = "new",
         video: VideoSettings | None = None,
         run_info: Mapping[str, object] | None = None,
+        staging_root: str | Path | None = None,
     ) -> None:
         self.out = Path(out).expanduser().absolute()
         self.repo_id = repo_id or f"local/{self.out.name}"
         self.mode = mode
         self.video = video or VideoSettings()
         self.run_info = json.loads(json.dumps(dict(run_info or {}), default=_json_default))
-        self.staging = staging_dir_for(self.out)
+        self.staging = staging_dir_for(self.out, staging_root)
         self.shards_dir = self.staging / "shards"
         self.spec: DatasetSpec | None = None
         self.already_complete = False
@@ -311,7 +323,12 @@ class LeRobotSink:
     def finished_orders(self) -> list[int]:
         if not self.shards_dir.is_dir():
             return []
-        return sorted(int(p.name) for p in self.shards_dir.iterdir() if p.is_dir() and (p / SHARD_MARKER).is_file())
+        # Only final names (digits): a shard still being written has a temporary ".<order>.tmp-*" name.
+        return sorted(
+            int(p.name)
+            for p in self.shards_dir.iterdir()
+            if p.name.isdigit() and p.is_dir() and (p / SHARD_MARKER).is_file()
+        )
 
     def _ensure_spec(self, episode: Episode) -> DatasetSpec:
         if self.spec is None:
@@ -342,9 +359,8 @@ class LeRobotSink:
         if self.already_complete:
             raise SinkError(f"{self.out} is already complete")
         spec = self._ensure_spec(episode)
-        shard = self.shard_dir(order)
-        if shard.exists():
-            shutil.rmtree(shard)  # a half-written shard from an interrupted run
+        final = self.shard_dir(order)
+        shard = self.shards_dir / f".{order:08d}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
         try:
             dataset = LeRobotDataset.create(
                 repo_id=spec.repo_id,
@@ -378,6 +394,7 @@ class LeRobotSink:
                 **dict(metadata or {}),
             }
             _write_json_atomic(shard / SHARD_MARKER, record)
+            self._move_shard_into_place(shard, final)
         except OSError as exc:
             shutil.rmtree(shard, ignore_errors=True)
             if exc.errno == errno.ENOSPC:
@@ -387,6 +404,19 @@ class LeRobotSink:
             shutil.rmtree(shard, ignore_errors=True)
             raise
         return count
+
+    @staticmethod
+    def _move_shard_into_place(shard: Path, final: Path) -> None:
+        """Rename a complete shard to its final name; keep the first copy if another attempt won."""
+        if final.exists() and not (final / SHARD_MARKER).is_file():
+            shutil.rmtree(final, ignore_errors=True)  # left by an older version, which wrote in place
+        try:
+            os.rename(shard, final)
+        except OSError as exc:
+            if not (final / SHARD_MARKER).is_file():
+                raise
+            logger.info("%s was written by another attempt too; keeping the first (%s)", final.name, exc)
+            shutil.rmtree(shard, ignore_errors=True)
 
     # -- finalize -------------------------------------------------------------------------------
 

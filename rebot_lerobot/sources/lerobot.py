@@ -1,8 +1,12 @@
-"""Episodes from a LeRobot v3 dataset: a local folder or a Hub repo id, through lerobot's own loader.
+"""Episodes from a LeRobot v3 dataset: a local folder or a Hub repo id, through lerobot's own metadata.
 
-Numeric columns come from the dataset's parquet files (memory-mapped by ``datasets``); camera frames
-are decoded lazily from the dataset's mp4 files with lerobot's ``decode_video_frames``, a chunk at a
-time, so an episode never sits in memory whole.
+Opening a source reads only its metadata (``meta/``, through ``LeRobotDatasetMetadata``; for a Hub repo
+that is all it downloads). Loading an episode reads only that episode's rows of its own data file
+(``data/chunk-*/file-*.parquet``, read with a filter on ``episode_index``), and its camera frames are
+decoded lazily from its own mp4 files with lerobot's ``decode_video_frames``, a chunk at a time, when
+they are first asked for. For a Hub repo each of those files is downloaded when it is first needed
+(lerobot's snapshot cache), so a run, and each of its workers, fetches only the episodes it processes,
+not the whole dataset (DROID's is 1.7 TB).
 """
 
 from __future__ import annotations
@@ -34,6 +38,9 @@ ROBOT_TYPE_ALIASES: dict[str, str] = {
 """``robot_type`` strings seen in public LeRobot datasets, mapped to this project's robot types."""
 
 _INDEXED_KEY = re.compile(r"^(?P<key>[^\[\]]+)\[(?P<index>-?\d+)\]$")
+
+TOLERANCE_S = 1e-4
+"""How far a decoded frame's timestamp may be from the one asked for (lerobot's default), in seconds."""
 
 
 @dataclass
@@ -135,7 +142,8 @@ class LeRobotSource(EpisodeSource):
 
     Args:
         source: A local dataset folder (holding ``meta/info.json``) or a Hub repo id ``user/name``
-            (downloaded through lerobot into its cache; needs the network).
+            (its metadata, then each loaded episode's files, downloaded into lerobot's cache when
+            first needed; needs the network unless they are cached).
         episodes: Episode indices to select; ``None`` selects all.
         key_map: Feature roles; defaults suit datasets written by this project and most others.
         repo_id: Repo id to use for a local folder (default ``local/<folder name>``).
@@ -154,7 +162,7 @@ class LeRobotSource(EpisodeSource):
         repo_id: str | None = None,
     ) -> None:
         super().__init__(episodes)
-        from lerobot.datasets import LeRobotDataset
+        from lerobot.datasets import LeRobotDatasetMetadata
 
         self._source = str(source)
         path = Path(source).expanduser()
@@ -162,20 +170,21 @@ class LeRobotSource(EpisodeSource):
             if path.exists():
                 if not (path / "meta" / "info.json").is_file():
                     raise SourceError(f"{path} is not a LeRobot dataset (no meta/info.json)")
-                self.dataset = LeRobotDataset(repo_id or f"local/{path.name}", root=path)
+                self.meta = LeRobotDatasetMetadata(repo_id or f"local/{path.name}", root=path)
+                self._hub = False
             elif re.fullmatch(r"[\w.-]+/[\w.-]+", str(source)) and not str(source).startswith((".", "/")):
-                self.dataset = LeRobotDataset(str(source))
+                self.meta = LeRobotDatasetMetadata(str(source))  # meta/ only: episodes' files come when loaded
+                self._hub = True
             else:
                 raise SourceError(f"dataset not found: {source} is neither a folder nor a Hub repo id")
         except SourceError:
             raise
         except Exception as exc:  # lerobot/hub raise many kinds (offline, 404, corrupt parquet)
             raise SourceError(f"cannot load LeRobot dataset {source}: {type(exc).__name__}: {exc}") from exc
-        self.meta = self.dataset.meta
+        self._root = Path(self.meta.root)
         self.key_map = (key_map or LeRobotKeyMap()).resolve(self.meta.features, self._source)
         self.robot_type = normalise_robot_type(self.key_map.robot_type or self.meta.robot_type) or "unknown"
-        self._table = self.dataset.hf_dataset.with_format("numpy")
-        self._records = _read_records(Path(self.meta.root))
+        self._records = _read_records(self._root)
 
     @property
     def name(self) -> str:
@@ -184,11 +193,36 @@ class LeRobotSource(EpisodeSource):
     def num_episodes(self) -> int:
         return int(self.meta.total_episodes)
 
-    def _column(self, key: str, start: int, stop: int, episode_id: str) -> np.ndarray:
+    def _file(self, relative: Path | str, episode_id: str, key: str) -> Path:
+        """The local path of one of the dataset's files, downloading it first from a Hub repo if needed."""
+        path = self._root / relative
+        if path.is_file() or not self._hub:
+            return path
+        from huggingface_hub import snapshot_download
+        from lerobot.utils.constants import HF_LEROBOT_HUB_CACHE
+
+        try:  # as LeRobotDataset downloads a selection of episodes: the same revision, the same cache
+            downloaded = snapshot_download(self.meta.repo_id, repo_type="dataset", revision=self.meta.revision,
+                                           cache_dir=HF_LEROBOT_HUB_CACHE, allow_patterns=[str(relative)])  # fmt: skip
+            self._root = Path(downloaded)
+        except Exception as exc:  # offline, 404, network: many kinds
+            raise EpisodeError(episode_id, key, f"cannot download {relative} from {self.meta.repo_id}: {exc}") from exc
+        return self._root / relative
+
+    def _rows(self, index: int, episode_id: str) -> object:
+        """The episode's rows of its data file (a ``pyarrow.Table``, in frame order); no other file is read."""
+        import pyarrow.parquet as pq
+
+        path = self._file(self.meta.get_data_file_path(index), episode_id, "data")
+        try:
+            rows = pq.read_table(path, filters=[("episode_index", "=", index)])
+        except Exception as exc:  # pyarrow raises many kinds for a missing or corrupt file
+            raise EpisodeError(episode_id, "data", f"cannot read {path}: {exc}") from exc
+        return rows.sort_by("index") if "index" in rows.column_names else rows
+
+    def _column(self, rows: object, key: str, episode_id: str) -> np.ndarray:
         base, column = _split_key(key)
-        values = np.asarray(self._table[start:stop][base], dtype=np.float64)
-        if values.ndim == 1:
-            values = values[:, None]
+        values = _as_array(rows.column(base))  # type: ignore[attr-defined]
         if column is not None:
             if not -values.shape[1] <= column < values.shape[1]:
                 raise EpisodeError(episode_id, key, f"column {column} out of range for width {values.shape[1]}")
@@ -199,15 +233,15 @@ class LeRobotSource(EpisodeSource):
         from lerobot.datasets.video_utils import decode_video_frames
 
         record = self.meta.episodes[episode_index]
-        video_path = Path(self.meta.root) / self.meta.get_video_file_path(episode_index, key)
+        relative = self.meta.get_video_file_path(episode_index, key)
         offset = float(record[f"videos/{key}/from_timestamp"])
         height, width = (int(v) for v in self.meta.features[key]["shape"][:2])
-        tolerance = self.dataset.tolerance_s
 
         def get_many(start: int, stop: int) -> np.ndarray:
+            video_path = self._file(relative, episode_id, key)  # fetched on the first decode, not before
             try:
                 frames = decode_video_frames(
-                    video_path, [offset + float(t) for t in timestamps[start:stop]], tolerance, return_uint8=True
+                    video_path, [offset + float(t) for t in timestamps[start:stop]], TOLERANCE_S, return_uint8=True
                 )
             except Exception as exc:  # decoder errors come in many types
                 raise EpisodeError(episode_id, key, f"cannot decode {video_path}: {exc}") from exc
@@ -218,16 +252,17 @@ class LeRobotSource(EpisodeSource):
         )
 
     def load(self, index: int) -> Episode:
-        record = self.meta.episodes[index]
-        start, stop = int(record["dataset_from_index"]), int(record["dataset_to_index"])
         episode_id = f"{Path(self._source).name}/episode_{index}"
+        if not 0 <= index < self.num_episodes():
+            raise SourceError(f"{self.name}: episode index {index} out of range (source has {self.num_episodes()})")
+        rows = self._rows(index, episode_id)
         keys = self.key_map
-        action = self._column(keys.action, start, stop, episode_id)
-        state = self._column(keys.state, start, stop, episode_id)
-        raw_gripper = self._column(keys.gripper, start, stop, episode_id)[:, 0]  # type: ignore[arg-type]
+        action = self._column(rows, keys.action, episode_id)
+        state = self._column(rows, keys.state, episode_id)
+        raw_gripper = self._column(rows, keys.gripper, episode_id)[:, 0]  # type: ignore[arg-type]
         gripper = (raw_gripper - keys.gripper_open) / (keys.gripper_closed - keys.gripper_open)
-        timestamps = np.asarray(self._table[start:stop]["timestamp"], dtype=np.float64)
-        task_indices = np.asarray(self._table[start:stop]["task_index"])
+        timestamps = _as_array(rows.column("timestamp"))[:, 0]  # type: ignore[attr-defined]
+        task_indices = _as_array(rows.column("task_index"))[:, 0].astype(np.int64)  # type: ignore[attr-defined]
         instruction = str(self.meta.tasks.index[int(task_indices[0])]) if len(task_indices) else ""
         cameras = {
             key.removeprefix("observation.images."): self._camera(index, key, timestamps, episode_id)
@@ -235,7 +270,7 @@ class LeRobotSource(EpisodeSource):
         }
         names = self.meta.features
         record_extra = self._records.get(index, {})
-        calibration = self._dataset_extrinsics(cameras, start, episode_id)
+        calibration = self._dataset_extrinsics(cameras, rows, episode_id)
         scene_id = record_extra.get("scene_id") or scene_from_extrinsics(calibration)
         calibration.update(  # what this project wrote beats the dataset's raw extrinsics
             {
@@ -256,16 +291,14 @@ class LeRobotSource(EpisodeSource):
             provenance=Provenance(self.name, index, self.source_format, {"repo_id": self.meta.repo_id}),
             action_names=_names(names.get(keys.action, {}), action.shape[1]),
             state_names=_names(names.get(keys.state, {}), state.shape[1]),
-            ee_pose=self._column(keys.ee_pose, start, stop, episode_id) if keys.ee_pose else None,
-            joint_positions=(
-                self._column(keys.joint_positions, start, stop, episode_id) if keys.joint_positions else None
-            ),
+            ee_pose=self._column(rows, keys.ee_pose, episode_id) if keys.ee_pose else None,
+            joint_positions=self._column(rows, keys.joint_positions, episode_id) if keys.joint_positions else None,
             calibration=calibration,
             scene_id=scene_id,
         )
 
     def _dataset_extrinsics(
-        self, cameras: dict[str, Frames], start: int, episode_id: str
+        self, cameras: dict[str, Frames], rows: object, episode_id: str
     ) -> dict[str, CameraCalibration]:
         """Cameras the dataset calibrates itself (DROID's ``camera_extrinsics.<camera>``), Franka only."""
         if self.robot_type != "franka_panda_robotiq_2f85":
@@ -275,11 +308,25 @@ class LeRobotSource(EpisodeSource):
             key = self.key_map.camera_extrinsics.format(camera=name)
             if key not in self.meta.features:
                 continue
-            pose = self._column(key, start, start + 1, episode_id)[0]
+            pose = self._column(rows, key, episode_id)[0]
             camera = droid_camera(pose, frames.width, frames.height, origin=key)
             if camera is not None:
                 out[name] = camera
         return out
+
+
+def _as_array(column: object) -> np.ndarray:
+    """A parquet column as ``(frames, width)`` float64: scalars give width 1, (nested) lists are flattened."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    values = column.combine_chunks() if isinstance(column, pa.ChunkedArray) else column
+    count = len(values)  # type: ignore[arg-type]
+    lists = (pa.types.is_list, pa.types.is_large_list, pa.types.is_fixed_size_list)
+    while any(is_list(values.type) for is_list in lists):  # type: ignore[attr-defined]
+        values = pc.list_flatten(values)
+    flat = np.asarray(values.to_numpy(zero_copy_only=False), dtype=np.float64)  # type: ignore[attr-defined]
+    return flat.reshape(count, -1) if count else flat.reshape(0, 1)
 
 
 def _read_records(root: Path) -> dict[int, dict]:
