@@ -42,7 +42,7 @@ import numpy as np
 from rebot_lerobot.background.episode import compute_backgrounds
 from rebot_lerobot.calibrate.cameras import resolve_cameras, uncalibrated_reason, unverified_cameras
 from rebot_lerobot.calibrate.scenes import ScenePlan, plan_scenes
-from rebot_lerobot.camera import CameraCalibration
+from rebot_lerobot.camera import CameraCalibration, CameraError
 from rebot_lerobot.config import PipelineError, SynthConfig
 from rebot_lerobot.errors import RebotError
 from rebot_lerobot.executor import Executor, JobsFailedError, make_executor
@@ -265,6 +265,33 @@ def check_objects(config: SynthConfig) -> None:
                 raise PipelineError(f"{flag}: {exc}") from exc
 
 
+def check_camera_files(config: SynthConfig) -> None:
+    """A ``--calibration DIR`` exists and every camera file in it loads.
+
+    A mistyped folder would otherwise leave every episode to its fallback camera's check (and most
+    episodes rejected as uncalibrated) after the whole run, and a corrupt file would surface mid-run.
+
+    Raises:
+        PipelineError: Naming the folder or the file, before any registration or replay starts.
+    """
+    if config.calibration in (None, "auto", "preset"):
+        return
+    root = Path(str(config.calibration))
+    if not root.is_dir():
+        raise PipelineError(
+            f"--calibration {root}: no such folder (give 'auto', 'preset' or a folder of "
+            "<episode id with / as _>/<camera>/camera.json or <camera>.json files)"
+        )
+    files = sorted(root.rglob("*.json"))
+    if not files:
+        raise PipelineError(f"--calibration {root}: the folder holds no camera.json files")
+    for path in files:
+        try:
+            CameraCalibration.load(path)
+        except (CameraError, TypeError, ValueError) as exc:
+            raise PipelineError(f"--calibration: {exc}") from exc
+
+
 def run(
     config: SynthConfig,
     progress: bool = True,
@@ -290,6 +317,7 @@ def run(
 
     started = time.perf_counter()
     check_objects(config)
+    check_camera_files(config)
     if config.executor == "ray":
         config = config.with_absolute_paths()  # workers on other machines do not share this folder
     executor = executor or make_executor(config.executor, config.workers, config.ray_address, config.max_retries)

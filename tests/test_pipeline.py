@@ -84,6 +84,23 @@ def test_an_unknown_object_fails_before_any_work(sample: Path, tmp_path: Path) -
     assert not any(tmp_path.iterdir())
 
 
+def test_a_wrong_camera_folder_fails_before_any_work(sample: Path, tmp_path: Path) -> None:
+    """A mistyped --calibration folder, an empty one, or a corrupt camera file is reported at once."""
+    runs = tmp_path / "runs"
+    with pytest.raises(PipelineError, match=r"--calibration .*cameras_typo: no such folder"):
+        run(config(sample, runs / "a", calibration=str(tmp_path / "cameras_typo")), progress=False)
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(PipelineError, match=r"holds no camera.json files"):
+        run(config(sample, runs / "b", calibration=str(empty)), progress=False)
+    broken = tmp_path / "cameras" / "rebot_sample_episode_0" / "image_0" / "camera.json"
+    broken.parent.mkdir(parents=True)
+    broken.write_text('{"width": 320, "height": 240')
+    with pytest.raises(PipelineError, match=r"cannot read camera file .*camera.json"):
+        run(config(sample, runs / "c", calibration=str(tmp_path / "cameras")), progress=False)
+    assert not runs.exists()
+
+
 def test_same_seed_same_frames_other_seed_other_frames(sample: Path, tmp_path: Path) -> None:
     episode = LeRobotSource(sample).load(0)
     cfg = config(sample, tmp_path / "unused", background="none")
