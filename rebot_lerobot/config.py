@@ -89,6 +89,11 @@ class SynthConfig:
         "rebot_lerobot.calibrate. Episodes with a camera that is none of these are rejected "
         "('uncalibrated camera') unless --allow-guess-cameras",
     )  # fmt: skip
+    init_cameras: str | None = option(
+        None, help="with --calibration auto: a folder of rough camera.json files (laid out as for --calibration "
+        "DIR) that registration starts from instead of the robot's preset or a global search; within about 5 cm "
+        "and 5 degrees of the truth it converges (benchmarks/registration_basin.py)",
+    )  # fmt: skip
     scenes: str = option(
         "auto", help="which episodes share a scene, fitted once jointly with --calibration auto: 'auto' "
         "(default: what the dataset records), 'none', or a JSON file {\"scene\": [episode indices]}",
@@ -160,7 +165,7 @@ class SynthConfig:
         """A copy whose local paths are absolute, for workers that do not share this process's folder.
 
         The source is changed only when it is a path that exists here (else it is a Hub repo id), and
-        ``calibration`` / ``scenes`` only when they name a folder or file.
+        ``calibration`` / ``init_cameras`` / ``scenes`` only when they name a folder or file.
         """
         import dataclasses
 
@@ -174,10 +179,11 @@ class SynthConfig:
             background_cache=absolute(self.background_cache), report=absolute(self.report),
             staging_root=absolute(self.staging_root), calibration=absolute(self.calibration, True, ("auto", "preset")),
             scenes=absolute(self.scenes, True, ("auto", "none")),  # type: ignore[arg-type]
+            init_cameras=absolute(self.init_cameras, True),
         )  # fmt: skip
 
     def run_info(self) -> dict[str, object]:
         """What defines the run's output (resume refuses a staging folder made with other values)."""
         keys = ("source", "objects", "containers", "per_episode", "episodes", "seed", "tracking", "background",
-                "calibration", "scenes", "allow_guess_cameras")  # fmt: skip
+                "calibration", "init_cameras", "scenes", "allow_guess_cameras")  # fmt: skip
         return {k: getattr(self, k) for k in keys}

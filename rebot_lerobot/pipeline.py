@@ -93,8 +93,9 @@ def process_episode(
         return outcome
     scene_cameras = scenes.cameras_of(index) if scenes is not None else None
     cameras = resolve_cameras(
-        episode, config.calibration, config.cache_root / "calibration", scene_cameras=scene_cameras
-    )
+        episode, config.calibration, config.cache_root / "calibration", scene_cameras=scene_cameras,
+        init_dir=config.init_cameras,
+    )  # fmt: skip
     unverified = unverified_cameras(cameras)
     plan, reason = None, None
     if unverified and not config.allow_guess_cameras:
@@ -266,30 +267,36 @@ def check_objects(config: SynthConfig) -> None:
 
 
 def check_camera_files(config: SynthConfig) -> None:
-    """A ``--calibration DIR`` exists and every camera file in it loads.
+    """A ``--calibration DIR`` or ``--init-cameras DIR`` exists and every camera file in it loads.
 
-    A mistyped folder would otherwise leave every episode to its fallback camera's check (and most
-    episodes rejected as uncalibrated) after the whole run, and a corrupt file would surface mid-run.
+    A mistyped folder would otherwise leave every episode to its fallback camera (and most episodes
+    rejected as uncalibrated) after the whole run, and a corrupt file would surface mid-run.
 
     Raises:
         PipelineError: Naming the folder or the file, before any registration or replay starts.
     """
-    if config.calibration in (None, "auto", "preset"):
-        return
-    root = Path(str(config.calibration))
-    if not root.is_dir():
-        raise PipelineError(
-            f"--calibration {root}: no such folder (give 'auto', 'preset' or a folder of "
-            "<episode id with / as _>/<camera>/camera.json or <camera>.json files)"
-        )
-    files = sorted(root.rglob("*.json"))
-    if not files:
-        raise PipelineError(f"--calibration {root}: the folder holds no camera.json files")
-    for path in files:
-        try:
-            CameraCalibration.load(path)
-        except (CameraError, TypeError, ValueError) as exc:
-            raise PipelineError(f"--calibration: {exc}") from exc
+    folders = {"--init-cameras": config.init_cameras}
+    if config.calibration not in (None, "auto", "preset"):
+        folders["--calibration"] = config.calibration
+    if config.init_cameras is not None and config.calibration != "auto":
+        raise PipelineError("--init-cameras starts registration: it needs --calibration auto")
+    for flag, folder in folders.items():
+        if folder is None:
+            continue
+        root = Path(folder)
+        if not root.is_dir():
+            raise PipelineError(
+                f"{flag} {root}: no such folder (a folder of <episode id with / as _>/<camera>/camera.json "
+                "or <camera>.json files)"
+            )
+        files = sorted(root.rglob("*.json"))
+        if not files:
+            raise PipelineError(f"{flag} {root}: the folder holds no camera.json files")
+        for path in files:
+            try:
+                CameraCalibration.load(path)
+            except (CameraError, TypeError, ValueError) as exc:
+                raise PipelineError(f"{flag}: {exc}") from exc
 
 
 def run(
@@ -337,7 +344,8 @@ def run(
     if config.calibration == "auto":
         reopen = partial(open_source, config.source, preset=config.preset)
         scenes = plan_scenes(source, indices, config.scenes, config.cache_root / "calibration",
-                             executor=executor, reopen=reopen, progress=progress)  # fmt: skip
+                             executor=executor, reopen=reopen, progress=progress,
+                             init_dir=Path(config.init_cameras) if config.init_cameras else None)  # fmt: skip
     summary.stage_seconds.update(stage_seconds_since(totals))
     jobs = list(enumerate(indices))
     bar = tqdm(total=len(jobs), desc="synthesize", unit="ep", disable=not progress)

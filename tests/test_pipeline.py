@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from lerobot.datasets import LeRobotDataset
 
-from rebot_lerobot.calibrate.cameras import resolve_cameras
+from rebot_lerobot.calibrate.cameras import registration_inits, resolve_cameras
 from rebot_lerobot.calibrate.config import RegistrationConfig
 from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.pipeline import PipelineError, SynthConfig, run
@@ -99,6 +99,31 @@ def test_a_wrong_camera_folder_fails_before_any_work(sample: Path, tmp_path: Pat
     with pytest.raises(PipelineError, match=r"cannot read camera file .*camera.json"):
         run(config(sample, runs / "c", calibration=str(tmp_path / "cameras")), progress=False)
     assert not runs.exists()
+
+
+def test_init_cameras_start_registration_from_the_users_camera(sample: Path, tmp_path: Path) -> None:
+    """--init-cameras: a rough camera.json per camera (or per episode and camera) replaces the preset as the start."""
+    episode = LeRobotSource(sample).load(0)
+    rough = camera_preset("simplerenv_bridge").scaled(320, 240)
+    rough.T_world_from_camera[:3, 3] += [0.02, 0.0, 0.01]
+    folder = tmp_path / "rough"
+    folder.mkdir()
+    rough.save(folder / "image_0.json")
+    # The sample calibrates its own camera: trusted as it is, not registered, whatever the folder holds.
+    assert registration_inits(episode, folder) == {}
+    uncalibrated = dataclasses.replace(episode, calibration={})
+    start = registration_inits(uncalibrated, folder)["image_0"]
+    assert isinstance(start, CameraCalibration)
+    assert np.allclose(start.T_world_from_camera, rough.T_world_from_camera)
+    assert start.extra["preset"] == str(folder / "image_0.json")
+    per_episode = folder / episode.episode_id.replace("/", "_") / "image_0" / "camera.json"
+    per_episode.parent.mkdir(parents=True)
+    camera_preset("simplerenv_bridge").scaled(320, 240).save(per_episode)
+    assert registration_inits(uncalibrated, folder)["image_0"].extra["preset"] == str(per_episode)
+    with pytest.raises(PipelineError, match=r"--init-cameras starts registration: it needs --calibration auto"):
+        run(config(sample, tmp_path / "a", calibration="preset", init_cameras=str(folder)), progress=False)
+    with pytest.raises(PipelineError, match=r"--init-cameras .*nowhere: no such folder"):
+        run(config(sample, tmp_path / "b", init_cameras=str(tmp_path / "nowhere")), progress=False)
 
 
 def test_same_seed_same_frames_other_seed_other_frames(sample: Path, tmp_path: Path) -> None:

@@ -39,19 +39,38 @@ UNVERIFIED_ADVICE = (
 )
 
 
-def registration_inits(episode: Episode) -> dict[str, str | CameraCalibration]:
+def camera_file(root: str | Path, episode_id: str, camera: str) -> Path | None:
+    """The ``camera.json`` of an episode's camera in a folder laid out as ``python -m rebot_lerobot.calibrate``
+    writes it, ``<root>/<episode id with / as _>/<camera>/camera.json``, else ``<root>/<camera>.json``
+    (one camera for every episode), else None."""
+    root = Path(root)
+    for candidate in (root / episode_id.replace("/", "_") / camera / "camera.json", root / f"{camera}.json"):
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def registration_inits(episode: Episode, init_dir: str | Path | None = None) -> dict[str, str | CameraCalibration]:
     """Cameras that ``calibration="auto"`` registers, each with the camera its fit starts from.
 
     Every camera with a preset or an own calibration, except those the dataset calibrates itself
     (trusted as they are) and wrist cameras (no preset: they move with the gripper). A calibration the
-    dataset marks ``refine`` (DROID's extrinsics) is the start of a local fit, with no search.
+    dataset marks ``refine`` (DROID's extrinsics) is the start of a local fit, with no search. A
+    ``camera.json`` in ``init_dir`` for the camera (:func:`camera_file`: a user's rough camera of the rig)
+    is the start instead of the preset or search.
     """
     out: dict[str, str | CameraCalibration] = {}
     for camera in default_cameras(episode):
         given = episode.calibration.get(camera)
         if camera not in episode.cameras or (given is not None and not given.extra.get("refine")):
             continue
-        out[camera] = given if given is not None else "preset"
+        path = camera_file(init_dir, episode.episode_id, camera) if init_dir is not None else None
+        if path is not None:
+            start = CameraCalibration.load(path)
+            start.extra["preset"] = str(path)
+            out[camera] = start
+        else:
+            out[camera] = given if given is not None else "preset"
     return out
 
 
@@ -61,6 +80,7 @@ def resolve_cameras(
     cache_dir: Path | None = None,
     registration: RegistrationConfig | None = None,
     scene_cameras: Mapping[str, CameraCalibration] | None = None,
+    init_dir: str | Path | None = None,
 ) -> dict[str, CameraCalibration]:
     """Calibrations per camera, scaled to the episode's frame size, each marked verified or not.
 
@@ -78,6 +98,8 @@ def resolve_cameras(
             (:func:`rebot_lerobot.calibrate.scenes.plan_scenes`). Each is checked on this episode
             (:func:`rebot_lerobot.calibrate.evaluate`) and used when confident here; otherwise the episode
             is registered on its own.
+        init_dir: For ``"auto"``: a folder of rough ``camera.json`` files registration starts from
+            (:func:`registration_inits`).
 
     A registration that is not confident is never used. Where no verified camera was found, the dataset's
     own camera stays (verified: the dataset's calibration), else the preset, which is verified only if
@@ -89,7 +111,7 @@ def resolve_cameras(
     found: dict[str, CameraCalibration] = {}
     tried: dict[str, str] = {}  # per camera: why the registration or file did not give a camera
     if calibration == "auto":
-        for camera, init in registration_inits(episode).items():
+        for camera, init in registration_inits(episode, init_dir).items():
             try:
                 shared = (scene_cameras or {}).get(camera)
                 if shared is not None:
@@ -120,18 +142,16 @@ def resolve_cameras(
                                episode.episode_id, camera, "; ".join(result.reasons),
                                _fallback_name(episode, camera))  # fmt: skip
     elif calibration not in (None, "preset"):
-        root = Path(str(calibration))
-        safe_id = episode.episode_id.replace("/", "_")
         for camera in episode.cameras:
-            for candidate in (root / safe_id / camera / "camera.json", root / f"{camera}.json"):
-                if candidate.is_file():
-                    loaded = CameraCalibration.load(candidate)
-                    if loaded.extra.get("confident", True) is False:
-                        tried[camera] = f"{candidate} is marked not confident"
-                        logger.warning("%s: registration marked not confident; not used", candidate)
-                    else:
-                        found[camera] = _marked(loaded, True, "file", f"calibration file {candidate}")
-                    break
+            candidate = camera_file(str(calibration), episode.episode_id, camera)
+            if candidate is None:
+                continue
+            loaded = CameraCalibration.load(candidate)
+            if loaded.extra.get("confident", True) is False:
+                tried[camera] = f"{candidate} is marked not confident"
+                logger.warning("%s: registration marked not confident; not used", candidate)
+            else:
+                found[camera] = _marked(loaded, True, "file", f"calibration file {candidate}")
     out: dict[str, CameraCalibration] = {}
     for name, camera in fallbacks.items():
         if name not in episode.cameras:

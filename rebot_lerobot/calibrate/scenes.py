@@ -61,6 +61,7 @@ def plan_scenes(
     executor: Executor | None = None,
     reopen: Callable[[], EpisodeSource] | None = None,
     progress: bool = False,
+    init_dir: Path | None = None,
 ) -> ScenePlan:
     """Group the selected episodes by scene and register each scene's cameras once, jointly.
 
@@ -81,6 +82,8 @@ def plan_scenes(
         reopen: Picklable callable that opens the same source in a worker process; needed when
             ``executor`` runs jobs elsewhere.
         progress: Show a progress bar.
+        init_dir: A folder of rough ``camera.json`` files the fits start from
+            (:func:`~rebot_lerobot.calibrate.cameras.registration_inits`).
     """
     if scenes == "none":
         return ScenePlan()
@@ -100,8 +103,8 @@ def plan_scenes(
     plan = ScenePlan(scene_of={i: scene for scene, group in members.items() for i in group})
     jobs = [(scene, evenly_spaced(np.array(group), max_episodes).tolist()) for scene, group in members.items()]
     executor = executor or LocalExecutor()
-    here = _SceneContext(source, registration, cache_dir)
-    setup = partial(_open_scene_context, reopen, registration, cache_dir)
+    here = _SceneContext(source, registration, cache_dir, init_dir)
+    setup = partial(_open_scene_context, reopen, registration, cache_dir, init_dir)
     with tqdm(total=len(jobs), desc="register scenes", unit="scene", disable=not progress) as bar:
         for scene, cameras in executor.map(_scene_task, jobs, setup, local_context=here):
             if cameras:
@@ -116,6 +119,7 @@ def register_scene(
     indices: list[int],
     registration: RegistrationConfig | None,
     cache_dir: Path,
+    init_dir: Path | None = None,
 ) -> tuple[str, dict[str, CameraCalibration]]:
     """``(scene, {camera: joint fit})``: every registrable camera fitted jointly to episodes ``indices``.
 
@@ -124,7 +128,7 @@ def register_scene(
     """
     episodes = [source.load(i) for i in indices]
     cameras: dict[str, CameraCalibration] = {}
-    for camera, init in registration_inits(episodes[0]).items():
+    for camera, init in registration_inits(episodes[0], init_dir).items():
         try:
             result = register(episodes, camera, init, config=registration, cache_dir=cache_dir)
         except RebotError as exc:
@@ -145,16 +149,20 @@ class _SceneContext:
     source: EpisodeSource
     registration: RegistrationConfig | None
     cache_dir: Path
+    init_dir: Path | None = None
 
 
 def _open_scene_context(
-    reopen: Callable[[], EpisodeSource] | None, registration: RegistrationConfig | None, cache_dir: Path
+    reopen: Callable[[], EpisodeSource] | None,
+    registration: RegistrationConfig | None,
+    cache_dir: Path,
+    init_dir: Path | None = None,
 ) -> _SceneContext:
     if reopen is None:
         raise RebotError("plan_scenes: an executor that runs scenes in other processes needs reopen=")
-    return _SceneContext(reopen(), registration, cache_dir)
+    return _SceneContext(reopen(), registration, cache_dir, init_dir)
 
 
 def _scene_task(context: _SceneContext, job: tuple[str, list[int]]) -> tuple[str, dict[str, CameraCalibration]]:
     scene, indices = job
-    return register_scene(context.source, scene, indices, context.registration, context.cache_dir)
+    return register_scene(context.source, scene, indices, context.registration, context.cache_dir, context.init_dir)
