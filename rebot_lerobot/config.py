@@ -91,8 +91,8 @@ class SynthConfig:
     )  # fmt: skip
     init_cameras: str | None = option(
         None, help="with --calibration auto: a folder of rough camera.json files (laid out as for --calibration "
-        "DIR) that registration starts from instead of the robot's preset or a global search; within about 5 cm "
-        "and 5 degrees of the truth it converges (benchmarks/registration_basin.py)",
+        "DIR) that registration starts from instead of the robot's preset or a global search (a few cm and "
+        "degrees from the truth: see benchmarks/registration_basin.py)",
     )  # fmt: skip
     scenes: str = option(
         "auto", help="which episodes share a scene, fitted once jointly with --calibration auto: 'auto' "

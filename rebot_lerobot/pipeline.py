@@ -289,7 +289,8 @@ def check_camera_files(config: SynthConfig) -> None:
                 f"{flag} {root}: no such folder (a folder of <episode id with / as _>/<camera>/camera.json "
                 "or <camera>.json files)"
             )
-        files = sorted(root.rglob("*.json"))
+        # Only where camera_file looks: other JSON beside them (a calibrate run's figures) is not a camera.
+        files = sorted(root.glob("*/*/camera.json")) + sorted(root.glob("*.json"))
         if not files:
             raise PipelineError(f"{flag} {root}: the folder holds no camera.json files")
         for path in files:
