@@ -33,6 +33,7 @@ import logging
 import time
 from collections import Counter
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
@@ -44,6 +45,7 @@ from rebot_lerobot.calibrate.cameras import resolve_cameras, uncalibrated_reason
 from rebot_lerobot.calibrate.scenes import ScenePlan, plan_scenes
 from rebot_lerobot.camera import CameraCalibration, CameraError
 from rebot_lerobot.config import PipelineError, SynthConfig
+from rebot_lerobot.episode import Episode
 from rebot_lerobot.errors import RebotError
 from rebot_lerobot.executor import Executor, JobsFailedError, make_executor
 from rebot_lerobot.replay.env import plan_replay
@@ -127,31 +129,50 @@ def process_episode(
     else:
         backgrounds = real
     outcome.report = {"episode_id": episode.episode_id, "instruction": episode.instruction, "variants": []}
-    for variant in variants:
-        order = position * config.per_episode + variant.index
-        if sink.is_done(order):
-            continue
-        synthetic, result, metadata = synthesize_variant(
-            episode, variant, cameras, backgrounds, real, config, extra, plan
-        )
-        entry = {"variant": variant.index, "object": variant.object, "container": variant.container, **metadata}
-        if synthetic is None:
-            reason = result.validation.reason if result.validation else "no object"
-            outcome.rejected[_reason_class(reason)] += 1
-            sink.mark_skipped(order, {"episode_id": episode.episode_id, "reason": reason, **metadata})
-            entry["accepted"] = False
-        else:
-            with stage("encode + write"):
-                outcome.frames += sink.write(synthetic, order, metadata)
-            outcome.written += 1
-            entry["accepted"] = True
-        if report_dir is not None:
-            from rebot_lerobot.report import save_variant_assets
+    # The encoder (C, without the GIL) writes one accepted variant while the next one replays and renders:
+    # one write in flight at most, so memory holds two variants' frames and a failed write stops the episode
+    # at the next variant.
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="rebot-write") as writer:
+        pending: list[Future[int]] = []
 
-            entry["assets"] = save_variant_assets(report_dir, episode, real, backgrounds, synthetic, result, variant)
-        outcome.report["variants"].append(entry)  # type: ignore[union-attr]
+        def drain() -> None:
+            while pending:
+                outcome.frames += pending.pop().result()
+
+        for variant in variants:
+            order = position * config.per_episode + variant.index
+            if sink.is_done(order):
+                continue
+            synthetic, result, metadata = synthesize_variant(
+                episode, variant, cameras, backgrounds, real, config, extra, plan
+            )
+            entry = {"variant": variant.index, "object": variant.object, "container": variant.container, **metadata}
+            if synthetic is None:
+                reason = result.validation.reason if result.validation else "no object"
+                outcome.rejected[_reason_class(reason)] += 1
+                sink.mark_skipped(order, {"episode_id": episode.episode_id, "reason": reason, **metadata})
+                entry["accepted"] = False
+            else:
+                drain()
+                pending.append(writer.submit(_timed_write, sink, synthetic, order, metadata))
+                outcome.written += 1
+                entry["accepted"] = True
+            if report_dir is not None:
+                from rebot_lerobot.report import save_variant_assets
+
+                entry["assets"] = save_variant_assets(
+                    report_dir, episode, real, backgrounds, synthetic, result, variant
+                )
+            outcome.report["variants"].append(entry)  # type: ignore[union-attr]
+        drain()
     outcome.seconds, outcome.stage_seconds = time.perf_counter() - started, stage_seconds_since(totals)
     return outcome
+
+
+def _timed_write(sink: LeRobotSink, episode: Episode, order: int, metadata: dict[str, object]) -> int:
+    """``sink.write`` counted as the "encode + write" stage (its seconds overlap the next variant's)."""
+    with stage("encode + write"):
+        return sink.write(episode, order, metadata)
 
 
 def _verification(cameras: dict[str, CameraCalibration]) -> dict[str, dict[str, object]]:
