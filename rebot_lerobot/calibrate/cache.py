@@ -20,7 +20,8 @@ CACHE_VERSION = 4
 
 
 def fingerprint(episode: Episode, camera: str) -> str:
-    """Identity of an episode's video: file path, size and mtime when it is a file, else its length."""
+    """Identity of an episode's video: file path, size and mtime when it is a file, else its length; the
+    source as a resolved path when it is a local folder."""
     frames = episode.cameras.get(camera)
     parts = [episode.episode_id, camera, str(len(frames) if frames is not None else 0)]
     path = getattr(frames, "path", None)
@@ -28,7 +29,11 @@ def fingerprint(episode: Episode, camera: str) -> str:
         stat = Path(path).stat()
         parts += [str(Path(path).resolve()), str(stat.st_size), str(stat.st_mtime_ns)]
     extra = episode.provenance.extra
-    parts += [str(episode.provenance.source), str(episode.provenance.episode_index), str(extra.get("folder", ""))]
+    # A local source named by another path (relative, absolute, a link) is the same dataset.
+    source = str(episode.provenance.source)
+    if source and Path(source).expanduser().exists():
+        source = str(Path(source).expanduser().resolve())
+    parts += [source, str(episode.provenance.episode_index), str(extra.get("folder", ""))]
     digest = hashlib.sha256(np.ascontiguousarray(episode.state).tobytes()).hexdigest()[:16]
     return "|".join([*parts, digest])
 
