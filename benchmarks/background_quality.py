@@ -40,6 +40,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # sibling helpers, run as a script or with -m
+from image_metrics import psnr
+
 from rebot_lerobot.background import InpaintResult, MovingForegroundSegmenter, OpenCVInpainter, TemporalInpainter
 from rebot_lerobot.background.arrays import fit_channel_affine
 from rebot_lerobot.background.masks import disk
@@ -60,15 +63,6 @@ PAINTED_MARGIN = 15
 """Widening of frame 0's robot area for the plate-defect exclusion, pixels (robot edges left in the plate)."""
 KEPT_BOXES = ((0, 400, 140, 480), (560, 0, 640, 80))
 """``(x0, y0, x1, y1)`` corners where the plate kept robot parts (a cable, a dark link), found by eye."""
-
-
-def psnr(a: np.ndarray, b: np.ndarray, region: np.ndarray | None = None) -> float:
-    """PSNR in dB of uint8 images ``(H, W, 3)`` over ``region`` ``(H, W)`` bool (whole image if None)."""
-    diff = a.astype(np.float64) - b.astype(np.float64)
-    if region is not None:
-        diff = diff[region]
-    mse = float(np.mean(np.square(diff))) if diff.size else float("nan")
-    return float("inf") if mse == 0 else 10.0 * np.log10(255.0**2 / mse)
 
 
 def blur(image: np.ndarray) -> np.ndarray:

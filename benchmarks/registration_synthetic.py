@@ -30,7 +30,7 @@ import numpy as np
 
 from rebot_lerobot.calibrate import RegionConfig, RegistrationConfig, RobotSilhouette, register, render_robot
 from rebot_lerobot.calibrate.config import FOCAL_CHOICES
-from rebot_lerobot.camera import CameraCalibration, zed2_intrinsics
+from rebot_lerobot.camera import CameraCalibration, pose_error, zed2_intrinsics
 from rebot_lerobot.frames import ArrayFrames
 from rebot_lerobot.replay.controller import track_states
 from rebot_lerobot.sources.samples import SamplesSource
@@ -86,12 +86,10 @@ def main(argv: list[str] | None = None) -> int:
     started = time.time()
     result = register(synthetic, "exterior_1_left", init=truth if args.init == "truth" else "search", config=config)
     seconds = time.time() - started
-    found, true_T = result.calibration.T_world_from_camera, truth.T_world_from_camera
-    position_error = float(np.linalg.norm(found[:3, 3] - true_T[:3, 3]))
-    cosine = np.clip((np.trace(found[:3, :3].T @ true_T[:3, :3]) - 1) / 2, -1, 1)
+    position_error, rotation_error, _ = pose_error(result.calibration, truth)
     print(f"episode {episode.episode_id}: {episode.length} frames, robot {masks.mean():.1%} of the image")
     print(f"camera position error   {position_error:.3f} m")
-    print(f"camera rotation error   {np.degrees(np.arccos(cosine)):.2f} deg")
+    print(f"camera rotation error   {rotation_error:.2f} deg")
     print(f"focal fx                {result.calibration.K[0, 0]:.1f} px (truth {truth.K[0, 0]:.1f})")
     print(f"silhouette IoU          {result.silhouette_iou:.3f}")
     print(f"reprojection median     {result.reprojection_px_median:.2f} px")

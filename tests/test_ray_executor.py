@@ -205,14 +205,18 @@ def _die_once_mid_write(flag: str, task: Callable[[object, object], object], con
 
 
 @dataclass(frozen=True)
-class KillingRayExecutor(RayExecutor):
-    """Ray, with the first attempt of the first episode job killed mid-write (fault injection)."""
+class FaultyRayExecutor(RayExecutor):
+    """Ray, with every episode job run as ``fault(task, context, job)`` (fault injection on real workers).
 
-    flag: str = ""
+    Attributes:
+        fault: A picklable callable, e.g. ``partial(_die_once_mid_write, flag)``.
+    """
+
+    fault: Callable[..., object] | None = None
 
     def map(self, task, jobs, setup, local_context=None):  # type: ignore[no-untyped-def]
-        if task is episode_task:
-            task = partial(_die_once_mid_write, self.flag, task)
+        if task is episode_task and self.fault is not None:
+            task = partial(self.fault, task)
         return super().map(task, jobs, setup, local_context)
 
 
@@ -222,7 +226,8 @@ def test_a_worker_killed_mid_task_loses_and_doubles_nothing(
     cluster: str, job: Job, reference_rows: list, tmp_path: Path
 ) -> None:
     out, flag = tmp_path / "ray_killed", tmp_path / "killed.pid"
-    summary = run(job.config(out, executor="ray"), progress=False, executor=KillingRayExecutor(flag=str(flag)))
+    executor = FaultyRayExecutor(fault=partial(_die_once_mid_write, str(flag)))
+    summary = run(job.config(out, executor="ray"), progress=False, executor=executor)
     assert not _alive(int(flag.read_text()))  # that worker process is gone: another one redid its job
     assert summary.failed == [] and summary.out == out
     assert dataset_rows(out) == reference_rows  # every (source episode, variant) exactly once
@@ -237,17 +242,6 @@ def _fail_episode(bad_index: int, attempts: str, task: Callable, context: object
     return task(context, job)
 
 
-@dataclass(frozen=True)
-class FailingRayExecutor(RayExecutor):
-    bad_index: int = 0
-    attempts: str = ""
-
-    def map(self, task, jobs, setup, local_context=None):  # type: ignore[no-untyped-def]
-        if task is episode_task:
-            task = partial(_fail_episode, self.bad_index, self.attempts, task)
-        return super().map(task, jobs, setup, local_context)
-
-
 @pytest.mark.robot_models
 @pytest.mark.slow
 def test_a_task_that_keeps_failing_is_named_and_resume_redoes_only_it(
@@ -255,7 +249,7 @@ def test_a_task_that_keeps_failing_is_named_and_resume_redoes_only_it(
 ) -> None:
     out, attempts = tmp_path / "ray_failed", tmp_path / "attempts"
     bad = int(reference_rows[0][0])  # type: ignore[call-overload]
-    executor = FailingRayExecutor(max_retries=1, bad_index=bad, attempts=str(attempts))
+    executor = FaultyRayExecutor(max_retries=1, fault=partial(_fail_episode, bad, str(attempts)))
     summary = run(job.config(out, executor="ray", max_retries=1), progress=False, executor=executor)
     assert attempts.read_text() == "xx"  # the first attempt and one retry, no more
     assert [f["episode_index"] for f in summary.failed] == [bad]
