@@ -41,7 +41,12 @@ from pathlib import Path
 import numpy as np
 
 from rebot_lerobot.background.episode import compute_backgrounds
-from rebot_lerobot.calibrate.cameras import resolve_cameras, uncalibrated_reason, unverified_cameras
+from rebot_lerobot.calibrate.cameras import (
+    CAMERA_FILE_PATTERNS,
+    resolve_cameras,
+    uncalibrated_reason,
+    unverified_cameras,
+)
 from rebot_lerobot.calibrate.scenes import ScenePlan, plan_scenes
 from rebot_lerobot.camera import CameraCalibration, CameraError
 from rebot_lerobot.config import PipelineError, SynthConfig
@@ -311,7 +316,7 @@ def check_camera_files(config: SynthConfig) -> None:
                 "or <camera>.json files)"
             )
         # Only where camera_file looks: other JSON beside them (a calibrate run's figures) is not a camera.
-        files = sorted(root.glob("*/*/camera.json")) + sorted(root.glob("*.json"))
+        files = [path for pattern in CAMERA_FILE_PATTERNS for path in sorted(root.glob(pattern))]
         if not files:
             raise PipelineError(f"{flag} {root}: the folder holds no camera.json files")
         for path in files:

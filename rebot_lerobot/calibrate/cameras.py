@@ -39,6 +39,10 @@ UNVERIFIED_ADVICE = (
 )
 
 
+CAMERA_FILE_PATTERNS = ("*/*/camera.json", "*.json")
+"""Where :func:`camera_file` looks in a camera folder, as glob patterns (for checking a whole folder)."""
+
+
 def camera_file(root: str | Path, episode_id: str, camera: str) -> Path | None:
     """The ``camera.json`` of an episode's camera in a folder laid out as ``python -m rebot_lerobot.calibrate``
     writes it, ``<root>/<episode id with / as _>/<camera>/camera.json``, else ``<root>/<camera>.json``
