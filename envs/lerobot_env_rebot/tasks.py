@@ -131,6 +131,17 @@ TASKS: dict[str, TaskSpec] = {
             background="bridge_real_eval_1.png",
             init_qpos=WIDOWX_SIMPLER_INIT_QPOS,
         ),
+        TaskSpec(  # the carrot task with the spoon: object B of benchmarks/policy_value.py
+            name="widowx_spoon_on_plate",
+            gym_id="rebot/WidowXSpoonOnPlate-v0",
+            robot_type="widowx_250s",
+            instruction="put the spoon on plate",
+            source=ObjectChoice("spoon", "box:0.14x0.035x0.026:grey"),
+            target=ObjectChoice("plate", "cylinder:0.05x0.006:white"),
+            camera_setup="widowx_real_eval",
+            background="bridge_real_eval_1.png",
+            init_qpos=WIDOWX_SIMPLER_INIT_QPOS,
+        ),
         TaskSpec(
             name="widowx_stack_cube",
             gym_id="rebot/WidowXStackCube-v0",

@@ -1,0 +1,58 @@
+"""``benchmarks/policy_value.py``: its statistics and the step that makes oracle demonstrations look real."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+
+BENCHMARK = Path(__file__).resolve().parents[1] / "benchmarks" / "policy_value.py"
+
+
+def _benchmark() -> ModuleType:
+    spec = importlib.util.spec_from_file_location("policy_value", BENCHMARK)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up by name
+    spec.loader.exec_module(module)
+    return module
+
+
+policy_value = _benchmark()
+
+
+@pytest.mark.parametrize(
+    ("successes", "trials", "low", "high"),
+    [(0, 50, 0.0, 0.0714), (25, 50, 0.3664, 0.6336), (50, 50, 0.9286, 1.0), (1, 10, 0.0179, 0.4042)],
+)
+def test_wilson_interval_matches_the_textbook_values(successes: int, trials: int, low: float, high: float) -> None:
+    found = policy_value.wilson_interval(successes, trials)
+    assert found == pytest.approx((low, high), abs=1e-3)
+
+
+def test_summarize_reports_percent_and_handles_no_episodes() -> None:
+    assert policy_value.summarize([True, False, False, False]) == {"pct": 25.0, "ci95": [4.6, 69.9], "n": 4}
+    assert policy_value.summarize([]) == {"pct": None, "ci95": [None, None], "n": 0}
+
+
+@pytest.mark.robot_models
+@pytest.mark.slow
+def test_recorded_demonstrations_lose_their_camera_before_the_pipeline_reads_them(tmp_path: Path) -> None:
+    from lerobot_env_rebot.record import main as record_main
+
+    from rebot_lerobot.sources.lerobot import LeRobotSource
+
+    out = tmp_path / "demos"
+    argv = ["--task", "widowx_spoon_on_plate", "--episodes", "1", "--out", str(out), "--width", "64", "--height", "48"]
+    assert record_main(argv) == 0
+    assert set(LeRobotSource(str(out)).load(0).calibration) == {"image_0"}  # the recorder knows its camera
+    assert policy_value.strip_recorder_extras(out) == 1
+    record = json.loads((out / "meta" / "rebot_episodes.jsonl").read_text().splitlines()[0])
+    assert record["calibration"] == {} and record["source_extra"] == {}
+    assert record["task"] == "put the spoon on plate"  # the instruction stays: real data has one
+    assert LeRobotSource(str(out)).load(0).calibration == {}  # push must register the camera itself
+    assert policy_value.strip_recorder_extras(out) == 0
