@@ -58,6 +58,22 @@ def test_round_trip_keeps_actions_tasks_and_provenance(bridge_samples: Path, tmp
     assert provenance[2]["episode_id"] == "samples/episode_2" and provenance[2]["source_format"] == "samples"
 
 
+def test_merge_prints_nothing(bridge_samples: Path, tmp_path: Path, capfd: pytest.CaptureFixture[str]) -> None:
+    import av
+
+    source = SamplesSource(bridge_samples)
+    sink = LeRobotSink(tmp_path / "ds", video=FAST)
+    for order, index in enumerate(source.episode_indices()[:1]):
+        sink.write(source.load(index), order)
+    av.logging.restore_default_callback()  # as lerobot's encoder leaves FFmpeg: its own INFO-level printer
+    capfd.readouterr()
+    sink.finalize()
+    printed = capfd.readouterr()
+    # lerobot's merge would print two tqdm bars and FFmpeg's "moving the moov atom" line per video
+    assert "moov atom" not in printed.err and "Copy data and videos" not in printed.err + printed.out
+    assert LeRobotDataset("local/ds", root=tmp_path / "ds").meta.total_episodes == 1
+
+
 def test_existing_out_needs_overwrite_or_resume(bridge_samples: Path, tmp_path: Path) -> None:
     out = tmp_path / "ds"
     out.mkdir()

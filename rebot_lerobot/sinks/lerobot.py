@@ -31,7 +31,9 @@ import shutil
 import time
 import uuid
 from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Literal
 
@@ -47,6 +49,28 @@ STAGING_SUFFIX = ".rebot-partial"
 SHARD_MARKER = "rebot_shard.json"
 PROVENANCE_FILE = "meta/rebot_episodes.jsonl"
 """Per-episode provenance of the final dataset, one JSON object per line, in episode order."""
+
+
+@contextmanager
+def quiet_merge() -> Iterator[None]:
+    """Silence lerobot's merge: its two ``tqdm`` bars and FFmpeg's "moving the moov atom" line per video.
+
+    The concatenation in ``aggregate_datasets`` opens its outputs with FFmpeg's default INFO level, one
+    line per merged video (80 for an 80-episode run), after the run's own progress bar has finished. A
+    user's own ``TQDM_DISABLE`` wins; FFmpeg's level is put back afterwards.
+    """
+    import av
+    import tqdm
+
+    original_tqdm = tqdm.tqdm
+    # lerobot calls ``tqdm.tqdm`` through the module at run time; TQDM_DISABLE is read only at import.
+    tqdm.tqdm = partial(original_tqdm, disable=True) if "TQDM_DISABLE" not in os.environ else original_tqdm
+    av.logging.set_libav_level(av.logging.ERROR)  # FFmpeg's own level: lerobot restores its default callback
+    try:
+        yield
+    finally:
+        av.logging.set_libav_level(av.logging.INFO)  # FFmpeg's default
+        tqdm.tqdm = original_tqdm
 
 
 def staging_dir_for(out: Path, root: str | Path | None = None) -> Path:
@@ -442,10 +466,12 @@ class LeRobotSink:
             shutil.rmtree(assembling)
         shards = [self.shard_dir(order) for order in orders]
         started = time.perf_counter()
+        logger.info("merging %d episodes into %s", len(shards), self.out)
         try:
-            aggregate_datasets(
-                repo_ids=[self.repo_id] * len(shards), aggr_repo_id=self.repo_id, roots=shards, aggr_root=assembling
-            )
+            with quiet_merge():
+                aggregate_datasets(
+                    repo_ids=[self.repo_id] * len(shards), aggr_repo_id=self.repo_id, roots=shards, aggr_root=assembling
+                )
             records = [json.loads((shard / SHARD_MARKER).read_text()) for shard in shards]
             with (assembling / PROVENANCE_FILE).open("w") as stream:
                 for index, record in enumerate(records):
