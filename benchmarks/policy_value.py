@@ -23,9 +23,10 @@ tool, in subprocesses:
    over the training seeds, with Wilson 95% confidence intervals, and per seed.
 
 Every stage keeps its output under ``--work`` and is skipped when that output is complete, so an
-interrupted run resumes (``--fresh`` starts over). A strip (``--strip``) shows a ReBot episode with the
-spoon beside the oracle-B demonstration of the same seed (the same placements and nearly the same
-motion), then their absolute difference.
+interrupted run resumes and more ``--train-seeds`` only train and evaluate the new seeds (``--fresh``
+starts over; other settings in the same ``--work`` are refused). A strip (``--strip``) shows a ReBot
+episode with the spoon beside the oracle-B demonstration of the same seed (the same placements and
+nearly the same motion), then their absolute difference.
 
     MENAGERIE_ROOT=../shared/menagerie MUJOCO_GL=egl HF_HUB_OFFLINE=1 \\
         .venv/bin/python benchmarks/policy_value.py [--demos 40] [--variants 2] [--steps 5000]
@@ -289,7 +290,10 @@ def main(argv: list[str] | None = None) -> int:
     args.work.mkdir(parents=True, exist_ok=True)
     settings = {"demos": args.demos, "variants": args.variants, **budget.__dict__}
     settings_file = args.work / "settings.json"
-    if settings_file.is_file() and json.loads(settings_file.read_text()) != json.loads(json.dumps(settings)):
+    # More or other training seeds reuse everything else (each seed's run is its own folder).
+    same = {k: v for k, v in settings.items() if k != "train_seeds"}
+    kept = json.loads(settings_file.read_text()) if settings_file.is_file() else None
+    if kept is not None and {k: v for k, v in kept.items() if k != "train_seeds"} != json.loads(json.dumps(same)):
         print(f"error: {args.work} holds a run with other settings ({settings_file}); pass --fresh or another --work",
               file=sys.stderr)  # fmt: skip
         return 1
