@@ -72,6 +72,8 @@ class Budget:
         train_seeds: One policy per seed and arm.
         eval_episodes: Evaluation episodes per policy and object.
         eval_seed: Seed of the first evaluation episode.
+        curve_every: Also evaluate the checkpoints every this many steps on object B (a learning curve);
+            ``None``: the final policy only.
     """
 
     steps: int
@@ -81,6 +83,12 @@ class Budget:
     train_seeds: tuple[int, ...]
     eval_episodes: int
     eval_seed: int
+    curve_every: int | None = None
+
+    def checkpoint_steps(self) -> list[int]:
+        """The steps whose checkpoints are evaluated, the last one (``steps``) included."""
+        every = self.curve_every or self.steps
+        return sorted({*range(every, self.steps + 1, every), self.steps})
 
 
 def run_command(command: list[str], log: Path) -> int:
@@ -153,16 +161,16 @@ def synthesize(real: Path, out: Path, variants: int, demos: int) -> dict:
     return {}
 
 
-def checkpoint(run: Path) -> Path:
-    """The trained policy of a lerobot-train output folder."""
-    return run / "checkpoints" / "last" / "pretrained_model"
+def checkpoint(run: Path, step: int) -> Path:
+    """The policy a lerobot-train output folder saved at ``step``."""
+    return run / "checkpoints" / f"{step:06d}" / "pretrained_model"
 
 
 def train(arm: str, seed: int, data: dict[str, Path], budget: Budget, work: Path) -> tuple[Path, float]:
     """Train ``arm`` with ``seed`` (skipped when its checkpoint exists); returns the run and its seconds."""
-    run = work / "train" / f"{arm}_seed{seed}"
+    run = work / "train" / f"{arm}_batch{budget.batch}_steps{budget.steps}_seed{seed}"
     timing = run.with_name(run.name + "_seconds.txt")
-    if checkpoint(run).is_dir() and timing.is_file():
+    if all(checkpoint(run, step).is_dir() for step in budget.checkpoint_steps()) and timing.is_file():
         return run, float(timing.read_text())
     for stale in (run, run.with_name(run.name + "-mix")):
         shutil.rmtree(stale, ignore_errors=True)  # an interrupted run: lerobot-train refuses to resume a partial one
@@ -173,19 +181,19 @@ def train(arm: str, seed: int, data: dict[str, Path], budget: Budget, work: Path
     code = run_command(
         [sys.executable, "-m", "policies.finetune", "from-scratch", *sources, "--output", str(run), "--",
          f"--steps={budget.steps}", f"--batch_size={budget.batch}", f"--seed={seed}",
-         f"--save_freq={budget.steps}", f"--log_freq={max(1, budget.steps // 10)}"],
+         f"--save_freq={budget.curve_every or budget.steps}", f"--log_freq={max(1, budget.steps // 10)}"],
         run.with_name(run.name + "_log.txt"),
     )  # fmt: skip
-    if code != 0 or not checkpoint(run).is_dir():
+    if code != 0 or not checkpoint(run, budget.steps).is_dir():
         raise SystemExit(f"error: training {arm} seed {seed} exited {code} (see {run.name}_log.txt)")
     seconds = time.perf_counter() - started
     timing.write_text(f"{seconds:.1f}")
     return run, seconds
 
 
-def evaluate(run: Path, task: str, budget: Budget) -> dict:
-    """``lerobot-eval`` of ``run``'s policy on ``task``; returns per-episode successes and grasps."""
-    out = run.with_name(run.name + f"_eval_{task}")
+def evaluate(run: Path, task: str, budget: Budget, step: int) -> dict:
+    """``lerobot-eval`` of ``run``'s policy at ``step`` on ``task``; returns per-episode successes and grasps."""
+    out = run.with_name(f"{run.name}_eval_{task}_at{step}_episodes{budget.eval_episodes}_from{budget.eval_seed}")
     info = out / "eval_info.json"
     if not info.is_file():
         shutil.rmtree(out, ignore_errors=True)
@@ -193,8 +201,9 @@ def evaluate(run: Path, task: str, budget: Budget) -> dict:
         code = run_command(
             [str(lerobot_eval), "--env.type=rebot", f"--env.task={task}",
              f"--env.observation_width={budget.width}", f"--env.observation_height={budget.height}",
-             f"--policy.path={checkpoint(run)}", "--policy.device=cpu", f"--eval.n_episodes={budget.eval_episodes}",
-             "--eval.batch_size=1", f"--seed={budget.eval_seed}", f"--output_dir={out}"],
+             f"--policy.path={checkpoint(run, step)}", "--policy.device=cpu",
+             f"--eval.n_episodes={budget.eval_episodes}", "--eval.batch_size=1", f"--seed={budget.eval_seed}",
+             f"--output_dir={out}"],
             out.with_name(out.name + "_log.txt"),
         )  # fmt: skip
         if code != 0 or not info.is_file():
@@ -256,15 +265,54 @@ def write_strip(rebot: Path, oracle_b: Path, path: Path, columns: int = 6) -> st
 def print_table(results: dict) -> None:
     """One row per arm and object: pooled success and grasp rates with their intervals, and per seed."""
     print(f"\n{'arm':<12} {'object':<7} {'success % [95% CI]':<22} {'grasp % [95% CI]':<22} per seed (success %)")
-    for arm in ARMS:
+    for arm, row_of in results.items():
         for obj in ("B", "A"):
-            row = results[arm][obj]
+            row = row_of[obj]
             success, grasp = row["success"], row["grasp"]
             per_seed = " ".join(f"{s:.0f}" for s in row["success_per_seed"])
             print(
                 f"{arm:<12} {obj:<7} {success['pct']:>5.1f} [{success['ci95'][0]:.1f}, {success['ci95'][1]:.1f}]"
                 f"{'':<5} {grasp['pct']:>5.1f} [{grasp['ci95'][0]:.1f}, {grasp['ci95'][1]:.1f}]{'':<5} {per_seed}"
             )
+
+
+def print_curve(curve: dict) -> None:
+    """Object-B success and grasp rate (pooled over seeds) of each arm's checkpoints."""
+    print(f"\n{'arm':<12} {'step':>6}  object B: success % [95% CI]   grasp %")
+    for arm, points in curve.items():
+        for point in points:
+            success, grasp = point["success"], point["grasp"]
+            print(f"{arm:<12} {point['step']:>6}  {success['pct']:>5.1f} [{success['ci95'][0]:.1f}, "
+                  f"{success['ci95'][1]:.1f}]{'':<14} {grasp['pct']:>5.1f}")  # fmt: skip
+
+
+def rates(per_seed: list[dict]) -> dict:
+    """Pooled and per-seed success and grasp rates of one arm on one object."""
+    return {
+        "success": summarize([s for e in per_seed for s in e["successes"]]),
+        "grasp": summarize([g for e in per_seed for g in e["grasps"]]),
+        "success_per_seed": [summarize(e["successes"])["pct"] for e in per_seed],
+        "grasp_per_seed": [summarize(e["grasps"])["pct"] for e in per_seed],
+    }
+
+
+def verdict(results: dict) -> tuple[dict, dict]:
+    """The issue's comparisons where their arms were run: figures and targets met."""
+    b = {arm: row["B"]["success"]["pct"] for arm, row in results.items()}
+    a = {arm: row["A"]["success"] for arm, row in results.items()}
+    figures: dict = {}
+    targets: dict = {}
+    if "oracle-B" in b:
+        targets["oracle_b_at_least_40pct"] = b["oracle-B"] >= 40.0
+    if {"real-only", "real+rebot"} <= set(b):
+        figures["gain_on_b_points"] = round(b["real+rebot"] - b["real-only"], 1)
+        targets["gain_on_b_at_least_15_points"] = figures["gain_on_b_points"] >= 15.0
+        targets["object_a_kept"] = a["real+rebot"]["pct"] >= a["real-only"]["ci95"][0]
+    if {"real+rebot", "oracle-B"} <= set(b):
+        ratio = b["real+rebot"] / b["oracle-B"] if b["oracle-B"] > 0 else None
+        figures["rebot_over_oracle_b"] = None if ratio is None else round(ratio, 3)
+        targets["at_least_70pct_of_oracle_b"] = ratio is not None and ratio >= 0.7
+    return figures, targets
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -276,28 +324,31 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--batch", type=int, default=8, help="training batch size")
     parser.add_argument("--train-seeds", type=int, nargs="+", default=[0, 1])
+    parser.add_argument("--arms", nargs="+", choices=ARMS, default=list(ARMS), help="which arms to train (default all)")
     parser.add_argument("--eval-episodes", type=int, default=50, help="lerobot-eval episodes per policy and object")
     parser.add_argument("--eval-seed", type=int, default=100_000)
+    parser.add_argument(
+        "--curve-every", type=int, default=None, help="also score object B at every this many steps (learning curve)"
+    )
     parser.add_argument("--size", default="160x120", help="WIDTHxHEIGHT of every image")
     parser.add_argument("--work", type=Path, default=Path("outputs/policy_value"))
     parser.add_argument("--strip", type=Path, default=None, help="write the ReBot | oracle-B strip here (PNG)")
     parser.add_argument("--fresh", action="store_true", help="delete --work first (default: resume)")
     args = parser.parse_args(argv)
     width, height = (int(v) for v in args.size.lower().split("x"))
-    budget = Budget(args.steps, args.batch, width, height, tuple(args.train_seeds), args.eval_episodes, args.eval_seed)
+    budget = Budget(args.steps, args.batch, width, height, tuple(args.train_seeds), args.eval_episodes,
+                    args.eval_seed, args.curve_every)  # fmt: skip
     if args.fresh:
         shutil.rmtree(args.work, ignore_errors=True)
     args.work.mkdir(parents=True, exist_ok=True)
-    settings = {"demos": args.demos, "variants": args.variants, **budget.__dict__}
+    # The data is the work folder's; training and evaluation settings name their own run folders.
+    data_settings = {"demos": args.demos, "variants": args.variants, "width": width, "height": height}
     settings_file = args.work / "settings.json"
-    # More or other training seeds reuse everything else (each seed's run is its own folder).
-    same = {k: v for k, v in settings.items() if k != "train_seeds"}
     kept = json.loads(settings_file.read_text()) if settings_file.is_file() else None
-    if kept is not None and {k: v for k, v in kept.items() if k != "train_seeds"} != json.loads(json.dumps(same)):
-        print(f"error: {args.work} holds a run with other settings ({settings_file}); pass --fresh or another --work",
-              file=sys.stderr)  # fmt: skip
+    if kept is not None and kept != data_settings:
+        print(f"error: {args.work} holds data made with {kept}; pass --fresh or another --work", file=sys.stderr)
         return 1
-    settings_file.write_text(json.dumps(settings))
+    settings_file.write_text(json.dumps(data_settings))
     started = time.perf_counter()
 
     data = {"real": args.work / "real_A", "oracle_b": args.work / "oracle_B", "rebot": args.work / "rebot"}
@@ -313,44 +364,35 @@ def main(argv: list[str] | None = None) -> int:
         print(f"strip: {strip_note}")
 
     results: dict = {}
+    curve: dict = {}
     train_seconds: dict[str, list[float]] = {}
-    for arm in ARMS:
-        results[arm] = {}
+    arms = [arm for arm in ARMS if arm in args.arms]
+    for arm in arms:
         evaluations: dict[str, list[dict]] = {"B": [], "A": []}
+        by_step: dict[int, list[dict]] = {}
         for seed in budget.train_seeds:
             run, seconds = train(arm, seed, data, budget, args.work)
             train_seconds.setdefault(arm, []).append(round(seconds, 1))
-            evaluations["B"].append(evaluate(run, TASK_B, budget))
-            evaluations["A"].append(evaluate(run, TASK_A, budget))
-        for obj, per_seed in evaluations.items():
-            results[arm][obj] = {
-                "success": summarize([s for e in per_seed for s in e["successes"]]),
-                "grasp": summarize([g for e in per_seed for g in e["grasps"]]),
-                "success_per_seed": [summarize(e["successes"])["pct"] for e in per_seed],
-                "grasp_per_seed": [summarize(e["grasps"])["pct"] for e in per_seed],
-            }
+            for step in budget.checkpoint_steps()[:-1]:
+                by_step.setdefault(step, []).append(evaluate(run, TASK_B, budget, step))
+            evaluations["B"].append(evaluate(run, TASK_B, budget, budget.steps))
+            evaluations["A"].append(evaluate(run, TASK_A, budget, budget.steps))
+        by_step[budget.steps] = evaluations["B"]
+        results[arm] = {obj: rates(per_seed) for obj, per_seed in evaluations.items()}
+        curve[arm] = [{"step": step, **rates(by_step[step])} for step in sorted(by_step)]
     print_table(results)
-    b = {arm: results[arm]["B"]["success"]["pct"] for arm in ARMS}
-    a = {arm: results[arm]["A"]["success"] for arm in ARMS}
-    gain_b = b["real+rebot"] - b["real-only"]
-    of_oracle = b["real+rebot"] / b["oracle-B"] if b["oracle-B"] > 0 else None
-    kept_a = a["real+rebot"]["pct"] >= a["real-only"]["ci95"][0]
-    targets = {
-        "oracle_b_at_least_40pct": b["oracle-B"] >= 40.0,
-        "gain_on_b_at_least_15_points": gain_b >= 15.0,
-        "at_least_70pct_of_oracle_b": of_oracle is not None and of_oracle >= 0.7,
-        "object_a_kept": bool(kept_a),
-    }
-    print(f"\nobject B: real+rebot - real-only = {gain_b:+.1f} points; real+rebot / oracle-B = "
-          f"{'n/a (oracle-B 0%)' if of_oracle is None else f'{of_oracle:.2f}'}; "
-          f"object A kept (real+rebot >= real-only's lower bound): {kept_a}")  # fmt: skip
+    if budget.curve_every:
+        print_curve(curve)
+    figures, targets = verdict(results)
+    if figures:
+        print("\n" + ", ".join(f"{k} {v}" for k, v in figures.items()))
     print("targets: " + ", ".join(f"{k} {'met' if v else 'MISSED'}" for k, v in targets.items()))
     summary = {
-        "settings": settings,
+        "settings": {**data_settings, **budget.__dict__, "arms": arms},
         "results": results,
-        "gain_on_b_points": round(gain_b, 1),
-        "rebot_over_oracle_b": None if of_oracle is None else round(of_oracle, 3),
+        **figures,
         "targets_met": targets,
+        "curve": curve if budget.curve_every else None,
         "push": synth,
         "train_seconds": train_seconds,
         "seconds": round(time.perf_counter() - started, 1),
