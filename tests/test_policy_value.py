@@ -39,11 +39,42 @@ def test_summarize_reports_percent_and_handles_no_episodes() -> None:
     assert policy_value.summarize([]) == {"pct": None, "ci95": [None, None], "n": 0}
 
 
+def test_learning_curve_checkpoints_end_at_the_last_step() -> None:
+    def budget(steps: int, every: int | None) -> object:
+        return policy_value.Budget(steps, 8, 160, 120, (0,), 50, 100_000, every)
+
+    assert budget(6000, 1500).checkpoint_steps() == [1500, 3000, 4500, 6000]
+    assert budget(6000, 2500).checkpoint_steps() == [2500, 5000, 6000]
+    assert budget(6000, None).checkpoint_steps() == [6000]
+
+
+def _arm(b_successes: int, a_successes: int, episodes: int = 50) -> dict:
+    return {
+        "B": policy_value.rates([{"successes": [i < b_successes for i in range(episodes)], "grasps": []}]),
+        "A": policy_value.rates([{"successes": [i < a_successes for i in range(episodes)], "grasps": []}]),
+    }
+
+
+def test_verdict_applies_the_issue_targets_to_the_arms_that_ran() -> None:
+    figures, targets = policy_value.verdict(
+        {"real-only": _arm(5, 30), "real+rebot": _arm(15, 28), "oracle-B": _arm(20, 10)}
+    )
+    assert figures == {"gain_on_b_points": 20.0, "rebot_over_oracle_b": 0.75}
+    assert targets == {
+        "oracle_b_at_least_40pct": True,
+        "gain_on_b_at_least_15_points": True,
+        "object_a_kept": True,  # 56% is inside real-only's interval on A (60%, [46.2, 72.4])
+        "at_least_70pct_of_oracle_b": True,
+    }
+    _, worse = policy_value.verdict({"real-only": _arm(5, 40), "real+rebot": _arm(10, 20)})
+    assert worse == {"gain_on_b_at_least_15_points": False, "object_a_kept": False}
+    assert policy_value.verdict({"oracle-B": _arm(0, 0)}) == ({}, {"oracle_b_at_least_40pct": False})
+
+
 @pytest.mark.robot_models
 @pytest.mark.slow
 def test_recorded_demonstrations_lose_their_camera_before_the_pipeline_reads_them(tmp_path: Path) -> None:
     from lerobot_env_rebot.record import main as record_main
-
     from rebot_lerobot.sources.lerobot import LeRobotSource
 
     out = tmp_path / "demos"
