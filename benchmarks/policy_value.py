@@ -31,7 +31,7 @@ nearly the same motion), then their absolute difference.
     MENAGERIE_ROOT=../shared/menagerie MUJOCO_GL=egl HF_HUB_OFFLINE=1 \\
         .venv/bin/python benchmarks/policy_value.py [--demos 40] [--variants 2] [--steps 5000]
             [--batch 8] [--train-seeds 0 1] [--eval-episodes 50] [--size 160x120]
-            [--work outputs/policy_value] [--strip docs/policy_value_strip.png]
+            [--work outputs/policy_value] [--strip docs/policy_value_strip.jpg]
 
 Prints a table and, last, one line of JSON with every figure.
 """
