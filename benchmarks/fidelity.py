@@ -41,7 +41,6 @@ import argparse
 import dataclasses
 import json
 import shutil
-import subprocess
 import sys
 import time
 from dataclasses import dataclass
@@ -51,6 +50,7 @@ import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # sibling helpers, run as a script or with -m
+from commands import run_command
 from image_metrics import psnr, psnr_from, squared_error, ssim
 
 from rebot_lerobot.background.cache import BackgroundCache, BackgroundStage
@@ -86,17 +86,6 @@ NEW_OBJECTS = {"widowx": "green_cube,cylinder:0.018x0.05:yellow", "panda": "cube
 TARGETS = {"whole_psnr_db": 30.0, "whole_ssim": 0.9, "region_psnr_db": 24.0, "background_psnr_db": 32.0,
            "camera_position_error_cm": 1.0, "camera_rotation_error_deg": 1.0}  # fmt: skip
 """The issue's targets (>= for image figures, <= for camera errors)."""
-
-
-def run_command(command: list[str], log: Path) -> int:
-    """Run ``command`` with its output in ``log``; print it and its exit code."""
-    print("$ " + " ".join(command), flush=True)
-    started = time.perf_counter()
-    with log.open("w") as stream:
-        code = subprocess.call(command, stdout=stream, stderr=subprocess.STDOUT)
-    tail = log.read_text().strip().splitlines()[-1:] if log.exists() else []
-    print(f"  exit {code} in {time.perf_counter() - started:.0f} s: {tail[0] if tail else ''}", flush=True)
-    return code
 
 
 def synthesize(

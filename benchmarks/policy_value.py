@@ -42,7 +42,6 @@ import argparse
 import json
 import math
 import shutil
-import subprocess
 import sys
 import time
 from dataclasses import dataclass
@@ -50,6 +49,11 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # sibling helpers, run as a script or with -m
+from commands import run_command
+
+from rebot_lerobot.sinks.lerobot import is_lerobot_dataset, read_provenance
 
 TASK_A = "widowx_carrot_on_plate"
 TASK_B = "widowx_spoon_on_plate"
@@ -91,33 +95,16 @@ class Budget:
         return sorted({*range(every, self.steps + 1, every), self.steps})
 
 
-def run_command(command: list[str], log: Path) -> int:
-    """Run ``command`` with its output in ``log``; print it, its exit code and its last line."""
-    print("$ " + " ".join(command), flush=True)
-    log.parent.mkdir(parents=True, exist_ok=True)
-    started = time.perf_counter()
-    with log.open("w") as stream:
-        code = subprocess.call(command, stdout=stream, stderr=subprocess.STDOUT)
-    tail = log.read_text(errors="replace").strip().splitlines()[-1:]
-    print(f"  exit {code} in {time.perf_counter() - started:.0f} s: {tail[0][:200] if tail else ''}", flush=True)
-    return code
-
-
-def complete_dataset(folder: Path) -> bool:
-    """Whether ``folder`` holds a finished LeRobot dataset (the writers put ``info.json`` last)."""
-    return (folder / "meta" / "info.json").is_file() and (folder / "meta" / "rebot_episodes.jsonl").is_file()
-
-
 def record(task: str, demos: int, budget: Budget, out: Path) -> None:
     """Oracle demonstrations of ``task`` with seeds ``0 .. demos-1`` at ``out`` (skipped when complete)."""
-    if complete_dataset(out):
+    if is_lerobot_dataset(out):
         return
     code = run_command(
         [sys.executable, "-m", "lerobot_env_rebot.record", "--task", task, "--episodes", str(demos), "--seed", "0",
          "--width", str(budget.width), "--height", str(budget.height), "--out", str(out), "--overwrite"],
         out.with_name(out.name + "_log.txt"),
     )  # fmt: skip
-    if code != 0 or not complete_dataset(out):
+    if code != 0 or not is_lerobot_dataset(out):
         raise SystemExit(f"error: recording {task} failed (see {out.name}_log.txt)")
 
 
@@ -144,7 +131,7 @@ def strip_recorder_extras(dataset: Path) -> int:
 def synthesize(real: Path, out: Path, variants: int, demos: int) -> dict:
     """``push`` on the "real" demonstrations, all declared one scene; returns push's JSON summary."""
     log = out.with_name(out.name + "_log.txt")
-    if not complete_dataset(out):
+    if not is_lerobot_dataset(out):
         scenes = out.with_name("scenes.json")
         scenes.write_text(json.dumps({"tabletop": list(range(demos))}))
         code = run_command(
@@ -153,7 +140,7 @@ def synthesize(real: Path, out: Path, variants: int, demos: int) -> dict:
              "--no-progress", "--json"],
             log,
         )  # fmt: skip
-        if code not in (0,) or not complete_dataset(out):
+        if code != 0 or not is_lerobot_dataset(out):
             raise SystemExit(f"error: push exited {code} (see {log})")
     for line in reversed(log.read_text(errors="replace").splitlines()):
         if line.startswith("{") and '"synthesized"' in line:
@@ -225,9 +212,9 @@ def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[f
 
 def summarize(outcomes: list[bool]) -> dict:
     """Rate and Wilson 95% interval of ``outcomes``, in percent."""
-    low, high = wilson_interval(sum(outcomes), len(outcomes))
     if not outcomes:
         return {"pct": None, "ci95": [None, None], "n": 0}
+    low, high = wilson_interval(sum(outcomes), len(outcomes))
     rate = 100.0 * sum(outcomes) / len(outcomes)
     return {"pct": round(rate, 1), "ci95": [round(100 * low, 1), round(100 * high, 1)], "n": len(outcomes)}
 
@@ -242,8 +229,6 @@ def episode_frames(dataset: Path, episode: int) -> np.ndarray:
 
 def write_strip(rebot: Path, oracle_b: Path, path: Path, columns: int = 6) -> str:
     """ReBot episode (spoon) | oracle-B demonstration of the same seed | absolute difference, as rows."""
-    from rebot_lerobot.sinks.lerobot import read_provenance
-
     spoon = [r for r in read_provenance(rebot) if r["source_extra"]["object"] == "spoon"]
     if not spoon:
         return "no ReBot episode with the spoon"
@@ -262,28 +247,28 @@ def write_strip(rebot: Path, oracle_b: Path, path: Path, columns: int = 6) -> st
     )
 
 
+def _with_interval(rate: dict) -> str:
+    """``summarize``'s figure as ``"  6.0 [2.1, 16.2]"``."""
+    return f"{rate['pct']:>5.1f} [{rate['ci95'][0]:.1f}, {rate['ci95'][1]:.1f}]"
+
+
 def print_table(results: dict) -> None:
     """One row per arm and object: pooled success and grasp rates with their intervals, and per seed."""
     print(f"\n{'arm':<12} {'object':<7} {'success % [95% CI]':<22} {'grasp % [95% CI]':<22} per seed (success %)")
     for arm, row_of in results.items():
         for obj in ("B", "A"):
             row = row_of[obj]
-            success, grasp = row["success"], row["grasp"]
             per_seed = " ".join(f"{s:.0f}" for s in row["success_per_seed"])
-            print(
-                f"{arm:<12} {obj:<7} {success['pct']:>5.1f} [{success['ci95'][0]:.1f}, {success['ci95'][1]:.1f}]"
-                f"{'':<5} {grasp['pct']:>5.1f} [{grasp['ci95'][0]:.1f}, {grasp['ci95'][1]:.1f}]{'':<5} {per_seed}"
-            )
+            success, grasp = _with_interval(row["success"]), _with_interval(row["grasp"])
+            print(f"{arm:<12} {obj:<7} {success:<22} {grasp:<22} {per_seed}")
 
 
 def print_curve(curve: dict) -> None:
     """Object-B success and grasp rate (pooled over seeds) of each arm's checkpoints."""
-    print(f"\n{'arm':<12} {'step':>6}  object B: success % [95% CI]   grasp %")
+    print(f"\n{'arm':<12} {'step':>6}  {'object B: success % [95% CI]':<30} grasp %")
     for arm, points in curve.items():
         for point in points:
-            success, grasp = point["success"], point["grasp"]
-            print(f"{arm:<12} {point['step']:>6}  {success['pct']:>5.1f} [{success['ci95'][0]:.1f}, "
-                  f"{success['ci95'][1]:.1f}]{'':<14} {grasp['pct']:>5.1f}")  # fmt: skip
+            print(f"{arm:<12} {point['step']:>6}  {_with_interval(point['success']):<30} {point['grasp']['pct']:>5.1f}")
 
 
 def rates(per_seed: list[dict]) -> dict:

@@ -63,8 +63,7 @@ def test_merge_prints_nothing(bridge_samples: Path, tmp_path: Path, capfd: pytes
 
     source = SamplesSource(bridge_samples)
     sink = LeRobotSink(tmp_path / "ds", video=FAST)
-    for order, index in enumerate(source.episode_indices()[:1]):
-        sink.write(source.load(index), order)
+    sink.write(source.load(source.episode_indices()[0]), 0)
     av.logging.restore_default_callback()  # as lerobot's encoder leaves FFmpeg: its own INFO-level printer
     capfd.readouterr()
     sink.finalize()

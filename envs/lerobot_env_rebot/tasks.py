@@ -26,7 +26,7 @@ eggplant task then has a flat yellow mat as basket and no sink).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from lerobot_env_rebot.errors import UnknownTaskError
 
@@ -106,6 +106,19 @@ def _eggplant_grid() -> tuple[tuple[float, float], ...]:
     return tuple((x, y) for x in xs for y in ys)
 
 
+_CARROT_ON_PLATE = TaskSpec(
+    name="widowx_carrot_on_plate",
+    gym_id="rebot/WidowXCarrotOnPlate-v0",
+    robot_type="widowx_250s",
+    instruction="put carrot on plate",
+    source=ObjectChoice("carrot", "box:0.115x0.032x0.038:orange"),
+    target=ObjectChoice("plate", "cylinder:0.05x0.006:white"),
+    camera_setup="widowx_real_eval",
+    background="bridge_real_eval_1.png",
+    init_qpos=WIDOWX_SIMPLER_INIT_QPOS,
+)
+
+
 TASKS: dict[str, TaskSpec] = {
     spec.name: spec
     for spec in (
@@ -120,27 +133,13 @@ TASKS: dict[str, TaskSpec] = {
             background="bridge_real_eval_1.png",
             init_qpos=WIDOWX_SIMPLER_INIT_QPOS,
         ),
-        TaskSpec(
-            name="widowx_carrot_on_plate",
-            gym_id="rebot/WidowXCarrotOnPlate-v0",
-            robot_type="widowx_250s",
-            instruction="put carrot on plate",
-            source=ObjectChoice("carrot", "box:0.115x0.032x0.038:orange"),
-            target=ObjectChoice("plate", "cylinder:0.05x0.006:white"),
-            camera_setup="widowx_real_eval",
-            background="bridge_real_eval_1.png",
-            init_qpos=WIDOWX_SIMPLER_INIT_QPOS,
-        ),
-        TaskSpec(  # the carrot task with the spoon: object B of benchmarks/policy_value.py
+        _CARROT_ON_PLATE,
+        replace(  # the carrot task with the spoon: object B of benchmarks/policy_value.py
+            _CARROT_ON_PLATE,
             name="widowx_spoon_on_plate",
             gym_id="rebot/WidowXSpoonOnPlate-v0",
-            robot_type="widowx_250s",
             instruction="put the spoon on plate",
             source=ObjectChoice("spoon", "box:0.14x0.035x0.026:grey"),
-            target=ObjectChoice("plate", "cylinder:0.05x0.006:white"),
-            camera_setup="widowx_real_eval",
-            background="bridge_real_eval_1.png",
-            init_qpos=WIDOWX_SIMPLER_INIT_QPOS,
         ),
         TaskSpec(
             name="widowx_stack_cube",
