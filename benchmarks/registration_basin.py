@@ -38,6 +38,7 @@ import cv2
 import numpy as np
 
 from rebot_lerobot.calibrate import CalibrationError, RegistrationConfig, register, render_robot
+from rebot_lerobot.calibrate.config import FOCAL_CHOICES
 from rebot_lerobot.calibrate.overlay import overlay_frames, tile
 from rebot_lerobot.camera import CameraCalibration, perturbed_camera, pose_error
 from rebot_lerobot.episode import Episode
@@ -263,11 +264,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--bridge", action="store_true", help="also the shared Bridge episodes from a moved preset")
     parser.add_argument("--no-synthetic", action="store_true", help="skip the synthetic part")
     parser.add_argument("--overlay", type=Path, default=None, help="write overlays of the farthest starts here")
+    parser.add_argument("--focal", choices=sorted(FOCAL_CHOICES), default="auto",
+                        help="fit the focal, hold the start's, or auto (as `calibrate --focal`)")  # fmt: skip
     args = parser.parse_args(argv)
-    config = RegistrationConfig()
+    config = RegistrationConfig(fit_focal=FOCAL_CHOICES[args.focal])
     figures: dict[str, object] = {}
     if not args.no_synthetic:
-        figures["synthetic"] = synthetic_part(args, config)
+        # The twin renders a grey robot, so the real WidowX's black appearance gate does not apply to
+        # these videos (as in tests/test_calibrate.py); the Bridge part keeps it.
+        synthetic_config = dataclasses.replace(config, region=dataclasses.replace(config.region, use_appearance=False))
+        figures["synthetic"] = synthetic_part(args, synthetic_config)
     if args.bridge:
         if not (SHARED / "data" / "bridge_v2").is_dir():
             print(f"shared data not found at {SHARED}", file=sys.stderr)

@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from rebot_lerobot.calibrate.track import GripperTrack, RegionConfig, TrackerConfig
+from rebot_lerobot.calibrate.view_search import ViewSearchConfig
 from rebot_lerobot.camera import CameraCalibration
 
 ROBOT_REGION_DESCRIPTION = (
@@ -79,6 +80,8 @@ class RegistrationConfig:
             shoulder). Scored there, IoU prefers a farther camera that shrinks the twin onto the moving
             links (synthetic DROID view, focal held: 4.5 cm / 6.8 deg off with them scored, 1.1 cm /
             1.7 deg without). None scores every pixel.
+        view_search: The wide search (:func:`~rebot_lerobot.calibrate.view_search.view_search`) run when
+            the start camera does not find the gripper (its ``min_tracked_fraction``); None never searches.
     """
 
     levels: tuple[int, ...] = (80, 160, 320)
@@ -103,6 +106,7 @@ class RegistrationConfig:
     refine_region: bool | None = None
     refine_band_fraction: float = 0.03
     static_fraction: float | None = 0.9
+    view_search: ViewSearchConfig | None = field(default_factory=ViewSearchConfig)
 
     def params(self) -> dict[str, object]:
         return asdict(self)

@@ -67,6 +67,7 @@ from rebot_lerobot.calibrate.quality import measure_quality
 from rebot_lerobot.calibrate.search import dark_blob_track, global_search, resolve_init
 from rebot_lerobot.calibrate.silhouette import PosedRobot, RobotSilhouette, rasterize
 from rebot_lerobot.calibrate.track import CalibrationError, refine_robot_region
+from rebot_lerobot.calibrate.view_search import view_search
 from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.episode import Episode
 from rebot_lerobot.timing import stage
@@ -228,6 +229,7 @@ def _register(
 ) -> Registration:
     robot_type = twin.robot_type
     data = episode_data(episodes, camera, config, twin, say)
+    camera_free = [d.region_raw for d in data]  # before any twin shapes the background model
     H, W = data[0].video.shape[1:3]
     with_robot = [np.flatnonzero(d.region_raw.reshape(len(d.region_raw), -1).mean(axis=1) > 5e-4) for d in data]
     if sum(len(w) for w in with_robot) < 3:
@@ -296,12 +298,18 @@ def _register(
     # Gripper tracking + PnP from the initial camera, kept only where it improves the silhouette.
     diagonal = float(np.hypot(W, H))
     all_posed = [posed_at(twin.fine, d, np.arange(len(d.frames)), 0.0) for d in data]
-    tracks = [
-        track_twin_gripper(twin, model, x, p, d.region, np.zeros(3), config.tracker)
-        for p, d in zip(all_posed, data, strict=True)
-    ]
-    ee, rot, uv, valid = stack_tracks(all_posed, tracks)
-    if valid.sum() >= 6:
+
+    def track_and_pnp(x: np.ndarray) -> tuple[np.ndarray, float]:
+        """The camera after PnP of the gripper tracked with ``x`` as prior (where PnP improves the coarse
+        silhouette loss), and the fraction of frames the gripper was found in (0 where PnP failed)."""
+        tracks = [
+            track_twin_gripper(twin, model, x, p, d.region, np.zeros(3), config.tracker)
+            for p, d in zip(all_posed, data, strict=True)
+        ]
+        ee, rot, uv, valid = stack_tracks(all_posed, tracks)
+        if valid.sum() < 6:
+            say(f"gripper tracked in {int(valid.sum())}/{len(valid)} frames: too few for PnP")
+            return x, 0.0
         point_fit = fit_camera_to_tip(
             model, x, ee, rot, twin.tip_m, uv, valid, free=free & POSE_FOCAL,
             offset_sigma_m=config.tip_offset_sigma_m, inlier_px=0.03 * diagonal,
@@ -311,6 +319,23 @@ def _register(
             x = point_fit.x
             method.insert(-1, "pnp")
         say(f"gripper tracked in {int(valid.sum())}/{len(valid)} frames; PnP median {point_fit.median_px:.1f} px")
+        return x, float(valid.mean())
+
+    x, tracked = track_and_pnp(x)
+    search = config.view_search
+    if search is not None and tracked < search.min_tracked_fraction:
+        # Searched against the camera-free region (no twin has shaped it), the start refined beside the
+        # search's candidates on the same evidence; then the gripper tracked and fitted again.
+        subset = [evenly_spaced(f, max(3, config.search_frames // len(data))) for f in loss_frames]
+        moving = [r[f] for r, f in zip(camera_free, subset, strict=True)]
+        searched = [posed_at(twin.coarse, d, f, 0.0) for d, f in zip(data, subset, strict=True)]
+        found = view_search(searched, moving, model.calibration(x), search, config.static_fraction)
+        say(f"view search: best silhouette IoU {1 - found[0][0]:.3f} of {len(found)} refined cameras")
+        model = CameraModel(found[0][1])
+        x = np.zeros(NUM_PARAMS)
+        regions = refresh(x, 0.0)
+        method.insert(-1, "view_search")
+        x, tracked = track_and_pnp(x)
 
     def level_loss(level: int, shift: float, regions: list[np.ndarray]) -> SilhouetteLoss:
         long_side = config.levels[level]

@@ -9,7 +9,8 @@ from rebot_lerobot.calibrate.pnp import CameraModel, nelder_mead
 from rebot_lerobot.calibrate.silhouette import PosedRobot, rasterize_window
 
 
-def _level_size(width: int, height: int, long_side: int) -> tuple[int, int]:
+def level_size(width: int, height: int, long_side: int) -> tuple[int, int]:
+    """Width and height (pixels) of a ``width`` x ``height`` image scaled to ``long_side`` (never up, at least 8)."""
     scale = min(1.0, long_side / max(width, height))
     return max(8, round(width * scale)), max(8, round(height * scale))
 
@@ -30,7 +31,7 @@ class SilhouetteLoss:
         self.static_fraction = static_fraction
         self.posed = posed
         W, H = model.base.width, model.base.height
-        self.width, self.height = _level_size(W, H, long_side)
+        self.width, self.height = level_size(W, H, long_side)
         self.scale = np.diag([self.width / W, self.height / H, 1.0])
         self.ss = supersample
         self.targets = [
