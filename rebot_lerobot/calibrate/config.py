@@ -80,6 +80,9 @@ class RegistrationConfig:
             shoulder). Scored there, IoU prefers a farther camera that shrinks the twin onto the moving
             links (synthetic DROID view, focal held: 4.5 cm / 6.8 deg off with them scored, 1.1 cm /
             1.7 deg without). None scores every pixel.
+        focal_factors: Focal factors of the dolly-zoom scan after the fit
+            (:func:`~rebot_lerobot.calibrate.focal_scan.focal_scan`), where the focal is fitted; empty = none.
+        focal_scan_evals: Nelder-Mead evaluations of each factor's pose refit.
         view_search: The wide search (:func:`~rebot_lerobot.calibrate.view_search.view_search`) run when
             the start camera does not find the gripper (its ``min_tracked_fraction``); None never searches.
     """
@@ -106,6 +109,8 @@ class RegistrationConfig:
     refine_region: bool | None = None
     refine_band_fraction: float = 0.03
     static_fraction: float | None = 0.9
+    focal_factors: tuple[float, ...] = (0.85, 0.9, 0.95, 1.05, 1.1, 1.15)
+    focal_scan_evals: int = 60
     view_search: ViewSearchConfig | None = field(default_factory=ViewSearchConfig)
 
     def params(self) -> dict[str, object]:

@@ -61,6 +61,7 @@ from rebot_lerobot.calibrate.evidence import (
     track_twin_gripper,
     update_region,
 )
+from rebot_lerobot.calibrate.focal_scan import focal_scan
 from rebot_lerobot.calibrate.loss import SilhouetteLoss, refine_camera, simplex_steps
 from rebot_lerobot.calibrate.pnp import ALL, NUM_PARAMS, POSE_FOCAL, CameraModel, fit_camera_to_tip
 from rebot_lerobot.calibrate.quality import measure_quality
@@ -390,5 +391,22 @@ def _register(
                 config.evals[-1] // 2,
             )
             say(f"sub-frame offset {shift:+.2f}: IoU {1 - value:.3f}")
+
+    if free[6] and config.focal_factors:
+        # The focal length along its valley with the distance (see focal_scan), scanned at the
+        # second-finest level; a camera it finds is polished at the finest and kept only if better there.
+        last = len(config.levels) - 1
+        scan_loss = level_loss(max(0, last - 1), shift, regions)
+        scanned, _, scores = focal_scan(scan_loss, x, centre, config.focal_factors, config.focal_scan_evals)
+        say("focal scan: " + ", ".join(f"x{f:.2f}:{1 - v:.3f}" for f, v in scores.items()))
+        if scanned is not x:
+            final_loss = level_loss(last, shift, regions)
+            polished, value = refine_camera(
+                final_loss, scanned, free, simplex_steps(model, centre, free, 0.3), config.evals[-1] // 2
+            )
+            if value < final_loss(x):
+                x = polished
+                method.append("focal_scan")
+                say(f"focal scan kept: IoU {1 - value:.3f}")
 
     return measure_quality(data, camera, twin, model, x, shift, initial, init_label, method, config, say)

@@ -1,0 +1,62 @@
+"""The focal length against the camera's distance: a scan along the one direction silhouettes barely see.
+
+A camera twice as far with twice the focal length sees the workspace at the same size; only
+perspective (near parts larger than far ones) tells them apart. The silhouette loss is therefore a
+long, curved valley along this "dolly zoom", and Nelder-Mead, started off its floor, stops wherever the
+valley bends: on the basin benchmark's scenes the fit ended 4-7 cm off with the focal 5-13% off at IoU
+0.92-0.96, where the true camera scores 0.98. :func:`focal_scan` walks the valley explicitly: for each
+focal factor the camera is moved along its optical axis until the workspace centre is that factor deeper, its pose
+refitted briefly with the focal held, and the best is kept.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from rebot_lerobot.calibrate.loss import SilhouetteLoss, refine_camera, simplex_steps
+from rebot_lerobot.calibrate.pnp import POSE, CameraModel
+
+
+def dolly_zoom(model: CameraModel, x: np.ndarray, target: np.ndarray, factor: float) -> np.ndarray:
+    """Parameters ``x`` (8,) with the focal length times ``factor`` and the camera moved back along its
+    optical axis until ``target`` (3,) (metres) is ``factor`` times as deep: ``target`` keeps its pixel
+    and its image scale."""
+    out = x.copy()
+    T_world_from_camera = model.calibration(x).T_world_from_camera
+    forward = T_world_from_camera[:3, 2]
+    depth = float((target - T_world_from_camera[:3, 3]) @ forward)
+    out[3:6] -= forward * depth * (factor - 1.0)
+    out[6] += np.log(factor)
+    return out
+
+
+def focal_scan(
+    loss: SilhouetteLoss,
+    x: np.ndarray,
+    target: np.ndarray,
+    factors: Sequence[float],
+    evals: int,
+) -> tuple[np.ndarray, float, dict[float, float]]:
+    """The best camera along the dolly-zoom valley through ``x``.
+
+    Args:
+        loss: The silhouette loss to minimise (its ``model`` parametrises ``x``).
+        x: Current parameters (8,).
+        target: The workspace centre (3,), metres.
+        factors: Focal factors tried (1.0 is ``x`` itself, refitted like the others).
+        evals: Nelder-Mead evaluations of the pose refit per factor.
+
+    Returns:
+        The best parameters, their loss, and the loss per factor.
+    """
+    scores: dict[float, float] = {}
+    best_x, best_value = x, loss(x)
+    for factor in factors:
+        start = dolly_zoom(loss.model, x, target, float(factor))
+        fitted, value = refine_camera(loss, start, POSE, simplex_steps(loss.model, target, POSE, 0.3), evals)
+        scores[float(factor)] = value
+        if value < best_value:
+            best_x, best_value = fitted, value
+    return best_x, best_value, scores
