@@ -42,15 +42,24 @@ def test_search_brings_a_far_start_back_near_the_truth(evidence: dict[str, objec
     truth = evidence["truth"]
     start = perturbed_camera(truth, 0.20, 20.0, np.random.default_rng(4))
     found = view_search([evidence["posed"]], [evidence["region"]], start, static_fraction=0.9)
-    values = [value for value, _ in found]
+    values = [value for value, _ in found.candidates]
     assert values == sorted(values)
-    position_m, rotation_deg, focal = pose_error(found[0][1], truth)
+    assert found.replaced_start and found.camera is found.candidates[0][1]
+    assert found.candidates[0][0] < found.start_loss - ViewSearchConfig().min_gain
+    position_m, rotation_deg, focal = pose_error(found.camera, truth)
     start_position_m, start_rotation_deg, _ = pose_error(start, truth)
     assert (start_position_m, start_rotation_deg) == pytest.approx((0.20, 20.0), abs=1e-6)
     # Within the local fit's basin (about 5 cm / 5 degrees), the focal length untouched.
     assert position_m < 0.05 and rotation_deg < 5.0, (position_m, rotation_deg)
     assert focal == pytest.approx(0.0, abs=1e-9)
-    assert 1.0 - found[0][0] > 0.5
+    assert 1.0 - found.candidates[0][0] > 0.5
+
+
+def test_a_start_in_the_basin_is_kept(evidence: dict[str, object]) -> None:
+    truth = evidence["truth"]
+    start = perturbed_camera(truth, 0.01, 1.0, np.random.default_rng(5))
+    found = view_search([evidence["posed"]], [evidence["region"]], start, static_fraction=0.9)
+    assert not found.replaced_start and found.camera is start
 
 
 def test_config_is_checked() -> None:

@@ -80,6 +80,13 @@ class RegistrationConfig:
             shoulder). Scored there, IoU prefers a farther camera that shrinks the twin onto the moving
             links (synthetic DROID view, focal held: 4.5 cm / 6.8 deg off with them scored, 1.1 cm /
             1.7 deg without). None scores every pixel.
+        trusted_track_fraction: The camera from PnP of the tracked gripper replaces the current one,
+            without the coarse silhouette loss's say, when at least this fraction of all frames are its
+            inliers ...
+        trusted_track_px_fraction: ... at a median error of at most this fraction of the image diagonal.
+            (Basin benchmark, scene 0 from 10 cm / 10 degrees: after the view search the gripper was
+            tracked in 32 of 32 frames, PnP 0.16 px, 0.88 cm / 0.27 degrees from the truth; the coarse loss
+            preferred the search's camera, 1.18 cm / 2.1 degrees, and the fit ended 1.46 cm off.)
         focal_factors: Focal factors of the dolly-zoom scan after the fit
             (:func:`~rebot_lerobot.calibrate.focal_scan.focal_scan`), where the focal is fitted; empty = none.
         focal_scan_evals: Nelder-Mead evaluations of each factor's pose refit.
@@ -109,6 +116,8 @@ class RegistrationConfig:
     refine_region: bool | None = None
     refine_band_fraction: float = 0.03
     static_fraction: float | None = 0.9
+    trusted_track_fraction: float = 0.6
+    trusted_track_px_fraction: float = 0.003
     focal_factors: tuple[float, ...] = (0.85, 0.9, 0.95, 1.05, 1.1, 1.15)
     focal_scan_evals: int = 60
     view_search: ViewSearchConfig | None = field(default_factory=ViewSearchConfig)

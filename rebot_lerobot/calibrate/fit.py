@@ -316,7 +316,13 @@ def _register(
             offset_sigma_m=config.tip_offset_sigma_m, inlier_px=0.03 * diagonal,
         )  # fmt: skip
         coarse_loss = SilhouetteLoss(model, coarse, regions, config.levels[0], static_fraction=config.static_fraction)
-        if coarse_loss(point_fit.x) < coarse_loss(x):
+        # A track that one camera explains to a fraction of a pixel over most frames is stronger
+        # evidence than the coarse silhouette's noise (see RegistrationConfig.trusted_track_fraction).
+        trusted = (
+            point_fit.inliers.mean() >= config.trusted_track_fraction
+            and point_fit.median_px <= config.trusted_track_px_fraction * diagonal
+        )
+        if trusted or coarse_loss(point_fit.x) < coarse_loss(x):
             x = point_fit.x
             method.insert(-1, "pnp")
         say(f"gripper tracked in {int(valid.sum())}/{len(valid)} frames; PnP median {point_fit.median_px:.1f} px")
@@ -331,12 +337,14 @@ def _register(
         moving = [r[f] for r, f in zip(camera_free, subset, strict=True)]
         searched = [posed_at(twin.coarse, d, f, 0.0) for d, f in zip(data, subset, strict=True)]
         found = view_search(searched, moving, model.calibration(x), search, config.static_fraction)
-        say(f"view search: best silhouette IoU {1 - found[0][0]:.3f} of {len(found)} refined cameras")
-        model = CameraModel(found[0][1])
-        x = np.zeros(NUM_PARAMS)
-        regions = refresh(x, 0.0)
-        method.insert(-1, "view_search")
-        x, tracked = track_and_pnp(x)
+        best = 1 - found.candidates[0][0] if found.candidates else float("nan")
+        say(f"view search: best candidate IoU {best:.3f}, refined start {1 - found.start_loss:.3f}")
+        if found.replaced_start:
+            model = CameraModel(found.camera)
+            x = np.zeros(NUM_PARAMS)
+            regions = refresh(x, 0.0)
+            method.insert(-1, "view_search")
+            x, tracked = track_and_pnp(x)
 
     def level_loss(level: int, shift: float, regions: list[np.ndarray]) -> SilhouetteLoss:
         long_side = config.levels[level]

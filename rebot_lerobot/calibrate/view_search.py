@@ -31,6 +31,24 @@ from rebot_lerobot.calibrate.silhouette import PosedRobot, rasterize
 from rebot_lerobot.camera import CameraCalibration
 
 
+@dataclass
+class ViewSearchResult:
+    """What :func:`view_search` found.
+
+    Attributes:
+        camera: The camera to continue from: the best candidate, or the start itself (unrefined) when
+            no candidate beat the refined start by ``min_gain``.
+        replaced_start: Whether ``camera`` is a candidate.
+        candidates: ``(loss, camera)`` of the pose-refined candidates, best first (``1 - soft IoU``).
+        start_loss: The refined start's loss on the same evidence.
+    """
+
+    camera: CameraCalibration
+    replaced_start: bool
+    candidates: list[tuple[float, CameraCalibration]]
+    start_loss: float
+
+
 @dataclass(frozen=True)
 class ViewSearchConfig:
     """Parameters of :func:`view_search`.
@@ -55,6 +73,7 @@ class ViewSearchConfig:
         pose_keep: Of those, the best refined in the full pose (with the start).
         pose_long_side: Long side (pixels) of that refinement's silhouette loss.
         pose_evals: Evaluations per candidate there.
+        min_gain: A candidate replaces the start only when its IoU there beats the refined start's by this.
     """
 
     min_tracked_fraction: float = 1.0
@@ -72,6 +91,7 @@ class ViewSearchConfig:
     pose_keep: int = 2
     pose_long_side: int = 80
     pose_evals: int = 150
+    min_gain: float = 0.05
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.min_tracked_fraction <= 1.0:
@@ -182,8 +202,8 @@ def view_search(
     start: CameraCalibration,
     config: ViewSearchConfig | None = None,
     static_fraction: float | None = None,
-) -> list[tuple[float, CameraCalibration]]:
-    """Cameras near the real one from a rough ``start`` (see the module docstring), best first.
+) -> ViewSearchResult:
+    """A camera near the real one from a rough ``start`` (see the module docstring).
 
     Args:
         posed: The twin posed at the frames of ``regions``, per episode (one shared camera).
@@ -193,8 +213,7 @@ def view_search(
         static_fraction: Twin pixels covered in at least this fraction of the frames are not scored.
 
     Returns:
-        ``(loss, camera)`` pairs sorted by the silhouette loss (``1 - soft IoU`` at
-        ``config.pose_long_side``) after the pose refinement; the refined start among them.
+        The camera to continue from, the candidates and the refined start's loss.
     """
     config = config or ViewSearchConfig()
     scorer = _Scorer(posed, regions, start, config, static_fraction)
@@ -241,12 +260,16 @@ def view_search(
         if camera is not None:
             refined.append((best_value, camera))
     refined.sort(key=lambda r: r[0])
-    out = []
-    for _, camera in [*refined[: config.pose_keep], (0.0, start)]:
+
+    def pose_refined(camera: CameraCalibration) -> tuple[float, CameraCalibration]:
         model = CameraModel(camera)
         loss = SilhouetteLoss(model, list(posed), list(regions), config.pose_long_side, static_fraction=static_fraction)
         x, value = refine_camera(
             loss, np.zeros(NUM_PARAMS), POSE, simplex_steps(model, workspace, POSE, 1.0), config.pose_evals
         )
-        out.append((value, model.calibration(x)))
-    return sorted(out, key=lambda r: r[0])
+        return value, model.calibration(x)
+
+    candidates = sorted((pose_refined(camera) for _, camera in refined[: config.pose_keep]), key=lambda r: r[0])
+    start_loss, _ = pose_refined(start)
+    replaced = bool(candidates) and candidates[0][0] < start_loss - config.min_gain
+    return ViewSearchResult(candidates[0][1] if replaced else start, replaced, candidates, start_loss)
