@@ -63,8 +63,8 @@ def test_a_start_in_the_basin_is_kept(evidence: dict[str, object]) -> None:
 
 
 def test_config_is_checked() -> None:
-    with pytest.raises(ValueError, match="min_tracked_fraction"):
-        ViewSearchConfig(min_tracked_fraction=1.5)
+    with pytest.raises(ValueError, match="at least 16"):
+        ViewSearchConfig(long_side=8)
     with pytest.raises(ValueError, match="at least one value"):
         ViewSearchConfig(roll_deg=())
     with pytest.raises(ValueError, match="at least 1"):

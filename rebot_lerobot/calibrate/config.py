@@ -90,8 +90,10 @@ class RegistrationConfig:
         focal_factors: Focal factors of the dolly-zoom scan after the fit
             (:func:`~rebot_lerobot.calibrate.focal_scan.focal_scan`), where the focal is fitted; empty = none.
         focal_scan_evals: Nelder-Mead evaluations of each factor's pose refit.
-        view_search: The wide search (:func:`~rebot_lerobot.calibrate.view_search.view_search`) run when
-            the start camera does not find the gripper (its ``min_tracked_fraction``); None never searches.
+        view_search: The wide search (:func:`~rebot_lerobot.calibrate.view_search.view_search`) from the
+            initial camera, before the gripper is tracked; None = none. Run always, not only where the
+            start fails to find the gripper: from 10 cm off the tracker still "finds" it in most frames,
+            on the wrong pixels, and PnP of that track moved one basin start 1.5 m away.
     """
 
     levels: tuple[int, ...] = (80, 160, 320)

@@ -300,9 +300,9 @@ def _register(
     diagonal = float(np.hypot(W, H))
     all_posed = [posed_at(twin.fine, d, np.arange(len(d.frames)), 0.0) for d in data]
 
-    def track_and_pnp(x: np.ndarray) -> tuple[np.ndarray, float]:
-        """The camera after PnP of the gripper tracked with ``x`` as prior (where PnP improves the coarse
-        silhouette loss), and the fraction of frames the gripper was found in (0 where PnP failed)."""
+    def track_and_pnp(x: np.ndarray) -> np.ndarray:
+        """The camera after PnP of the gripper tracked with ``x`` as prior, where the track is trusted
+        or PnP improves the coarse silhouette loss."""
         tracks = [
             track_twin_gripper(twin, model, x, p, d.region, np.zeros(3), config.tracker)
             for p, d in zip(all_posed, data, strict=True)
@@ -310,7 +310,7 @@ def _register(
         ee, rot, uv, valid = stack_tracks(all_posed, tracks)
         if valid.sum() < 6:
             say(f"gripper tracked in {int(valid.sum())}/{len(valid)} frames: too few for PnP")
-            return x, 0.0
+            return x
         point_fit = fit_camera_to_tip(
             model, x, ee, rot, twin.tip_m, uv, valid, free=free & POSE_FOCAL,
             offset_sigma_m=config.tip_offset_sigma_m, inlier_px=0.03 * diagonal,
@@ -326,25 +326,24 @@ def _register(
             x = point_fit.x
             method.insert(-1, "pnp")
         say(f"gripper tracked in {int(valid.sum())}/{len(valid)} frames; PnP median {point_fit.median_px:.1f} px")
-        return x, float(valid.mean())
+        return x
 
-    x, tracked = track_and_pnp(x)
     search = config.view_search
-    if search is not None and tracked < search.min_tracked_fraction:
-        # Searched against the camera-free region (no twin has shaped it), the start refined beside the
-        # search's candidates on the same evidence; then the gripper tracked and fitted again.
+    if search is not None:
+        # First the wide search from the initial camera, against the camera-free region (no twin has
+        # shaped it); the initial camera is kept unless a candidate is clearly better. Then the gripper
+        # tracked with that camera as prior and PnP.
         subset = [evenly_spaced(f, max(3, config.search_frames // len(data))) for f in loss_frames]
         moving = [r[f] for r, f in zip(camera_free, subset, strict=True)]
         searched = [posed_at(twin.coarse, d, f, 0.0) for d, f in zip(data, subset, strict=True)]
-        found = view_search(searched, moving, model.calibration(x), search, config.static_fraction)
+        found = view_search(searched, moving, initial, search, config.static_fraction)
         best = 1 - found.candidates[0][0] if found.candidates else float("nan")
         say(f"view search: best candidate IoU {best:.3f}, refined start {1 - found.start_loss:.3f}")
         if found.replaced_start:
             model = CameraModel(found.camera)
-            x = np.zeros(NUM_PARAMS)
             regions = refresh(x, 0.0)
             method.insert(-1, "view_search")
-            x, tracked = track_and_pnp(x)
+    x = track_and_pnp(x)
 
     def level_loss(level: int, shift: float, regions: list[np.ndarray]) -> SilhouetteLoss:
         long_side = config.levels[level]

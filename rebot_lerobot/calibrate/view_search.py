@@ -54,10 +54,6 @@ class ViewSearchConfig:
     """Parameters of :func:`view_search`.
 
     Attributes:
-        min_tracked_fraction: Registration searches when the gripper is tracked (with the start camera as
-            prior) in fewer than this fraction of the frames (or PnP of the track fails); 1.0 (the
-            default) searches always: from a start 10 cm off the tracker still "finds" the gripper in
-            more than half of the frames, on the wrong pixels (basin benchmark, scene 2).
         long_side: Long side (pixels) of the images candidates are scored at.
         blur_sigma_px: Gaussian blur of both silhouettes there (pixels): a candidate a few degrees off
             still overlaps the region.
@@ -76,7 +72,6 @@ class ViewSearchConfig:
         min_gain: A candidate replaces the start only when its IoU there beats the refined start's by this.
     """
 
-    min_tracked_fraction: float = 1.0
     long_side: int = 64
     blur_sigma_px: float = 2.0
     azimuth_deg: tuple[float, ...] = (-40.0, -20.0, 0.0, 20.0, 40.0)
@@ -94,8 +89,6 @@ class ViewSearchConfig:
     min_gain: float = 0.05
 
     def __post_init__(self) -> None:
-        if not 0.0 <= self.min_tracked_fraction <= 1.0:
-            raise ValueError(f"min_tracked_fraction must be in [0, 1], got {self.min_tracked_fraction}")
         if self.long_side < 16 or self.pose_long_side < 16:
             raise ValueError("long_side and pose_long_side must be at least 16 pixels")
         if not (self.azimuth_deg and self.elevation_deg and self.roll_deg and self.distance_factors):
