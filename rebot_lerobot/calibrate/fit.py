@@ -14,19 +14,27 @@ Pipeline for one camera of one or several episodes (several = one scene, one sha
    none (DROID's exterior cameras), :func:`~rebot_lerobot.calibrate.search.global_search`: look-at
    cameras on a grid around the workspace plus RANSAC PnP of the dark (gripper) blob's track,
    shortlisted cheaply, ranked by silhouette IoU, the best few refined.
-3. **Gripper + PnP.** The gripper is tracked in the real region by matching the twin's gripper
-   silhouette (:func:`~rebot_lerobot.calibrate.track.track_gripper`) with the initial camera as prior,
+3. **View search.** :func:`~rebot_lerobot.calibrate.view_search.view_search`: viewpoints about the
+   workspace around the initial camera (azimuth, elevation, distance, roll), each aimed at the
+   camera-free region, scored by blurred IoU, the best refined; the initial camera is kept unless a
+   candidate is clearly better. It widens the basin from about 5 cm / 5 degrees to 20-40 cm / 20-40
+   degrees (``benchmarks/registration_basin.py``).
+4. **Gripper + PnP.** The gripper is tracked in the real region by matching the twin's gripper
+   silhouette (:func:`~rebot_lerobot.calibrate.track.track_gripper`) with the camera so far as prior,
    and a RANSAC PnP + robust Levenberg-Marquardt fits pose, focal and a small correction of the
-   fingertip point (regularised, sigma 1 cm). Kept only if its silhouette score is better.
-4. **Silhouette refinement + time offset.** Nelder-Mead on ``1 - soft IoU`` between the twin's
+   fingertip point (regularised, sigma 1 cm). Kept where one camera explains the track to a fraction
+   of a pixel over most frames (``trusted_track_*``), else only if its silhouette score is better.
+5. **Silhouette refinement + time offset.** Nelder-Mead on ``1 - soft IoU`` between the twin's
    silhouette and the real region over up to ``loss_frames`` frames (leaving out pixels the twin covers
    in almost every frame: the moving-foreground region cannot see robot parts that never move),
    coarse to fine (80, 160, 320 px long side), pose + focal (+ pixel aspect after a global search; the
    focal is held where the cameras' intrinsics are known: DROID's ZED 2). After the coarse level the loss
    is evaluated for each video-to-state offset in ``time_offsets`` (frames; states interpolated in
    joint space), the best ``offset_candidates`` get a short coarse fit each, and the finer levels run
-   at the best of those; ``subframe_step`` either side is tried last.
-5. **Quality.** The twin is rendered by MuJoCo (segmentation pass) at the source resolution for every
+   at the best of those; ``subframe_step`` either side is tried last. Where the focal is fitted, a
+   scan along the focal-distance valley (:func:`~rebot_lerobot.calibrate.focal_scan.focal_scan`)
+   follows, kept only if better at the finest level.
+6. **Quality.** The twin is rendered by MuJoCo (segmentation pass) at the source resolution for every
    frame: IoU against the real region (summed over frames; for the WidowX the region is first refined
    by colour, :func:`~rebot_lerobot.calibrate.track.refine_robot_region`), over all pixels and over the
    observable ones (:func:`~rebot_lerobot.calibrate.track.unobservable_mask`: not where the background
@@ -39,7 +47,7 @@ Pipeline for one camera of one or several episodes (several = one scene, one sha
 
 Results are cached on disk per episode(s) + camera + video identity + parameters
 (:class:`~rebot_lerobot.calibrate.cache.RegistrationCache`).
-:func:`evaluate` runs steps 1 and 5 only, for a given camera (one fitted to other episodes of the scene).
+:func:`evaluate` runs steps 1 and 6 only, for a given camera (one fitted to other episodes of the scene).
 """
 
 from __future__ import annotations
