@@ -71,7 +71,7 @@ from rebot_lerobot.calibrate.evidence import (
 )
 from rebot_lerobot.calibrate.focal_scan import focal_scan
 from rebot_lerobot.calibrate.loss import SilhouetteLoss, refine_camera, simplex_steps
-from rebot_lerobot.calibrate.pnp import ALL, NUM_PARAMS, POSE_FOCAL, CameraModel, fit_camera_to_tip
+from rebot_lerobot.calibrate.pnp import ALL, NUM_PARAMS, POSE, POSE_FOCAL, CameraModel, PointFit, fit_camera_to_tip
 from rebot_lerobot.calibrate.quality import measure_quality
 from rebot_lerobot.calibrate.search import dark_blob_track, global_search, resolve_init
 from rebot_lerobot.calibrate.silhouette import PosedRobot, RobotSilhouette, rasterize
@@ -308,9 +308,10 @@ def _register(
     diagonal = float(np.hypot(W, H))
     all_posed = [posed_at(twin.fine, d, np.arange(len(d.frames)), 0.0) for d in data]
 
-    def track_and_pnp(x: np.ndarray) -> np.ndarray:
-        """The camera after PnP of the gripper tracked with ``x`` as prior, where the track is trusted
-        or PnP improves the coarse silhouette loss."""
+    def track_and_pnp(x: np.ndarray) -> tuple[np.ndarray, bool, bool]:
+        """The camera after PnP of the gripper tracked with ``x`` as prior (where the track is trusted, or
+        PnP improves the coarse silhouette loss; pose only where the focal would move by more than 25%),
+        whether the track was trusted, and whether PnP was used."""
         tracks = [
             track_twin_gripper(twin, model, x, p, d.region, np.zeros(3), config.tracker)
             for p, d in zip(all_posed, data, strict=True)
@@ -318,40 +319,70 @@ def _register(
         ee, rot, uv, valid = stack_tracks(all_posed, tracks)
         if valid.sum() < 6:
             say(f"gripper tracked in {int(valid.sum())}/{len(valid)} frames: too few for PnP")
-            return x
-        point_fit = fit_camera_to_tip(
-            model, x, ee, rot, twin.tip_m, uv, valid, free=free & POSE_FOCAL,
-            offset_sigma_m=config.tip_offset_sigma_m, inlier_px=0.03 * diagonal,
-        )  # fmt: skip
-        coarse_loss = SilhouetteLoss(model, coarse, regions, config.levels[0], static_fraction=config.static_fraction)
+            return x, False, False
+
+        def pnp(free_params: np.ndarray) -> PointFit:
+            return fit_camera_to_tip(
+                model, x, ee, rot, twin.tip_m, uv, valid, free=free_params,
+                offset_sigma_m=config.tip_offset_sigma_m, inlier_px=0.03 * diagonal,
+            )  # fmt: skip
+
+        point_fit = pnp(free & POSE_FOCAL)
+        if abs(point_fit.x[6] - x[6]) > np.log(1.25):
+            # The tip's track of a pick-and-place barely tells distance from focal length: a focal moved
+            # this far is the track's noise (a basin start: 44% short, 34 cm away). Pose only, then.
+            point_fit = pnp(free & POSE)
+        say(f"gripper tracked in {int(valid.sum())}/{len(valid)} frames; PnP median {point_fit.median_px:.1f} px")
         # A track that one camera explains to a fraction of a pixel over most frames is stronger
         # evidence than the coarse silhouette's noise (see RegistrationConfig.trusted_track_fraction).
-        trusted = (
+        trusted = bool(
             point_fit.inliers.mean() >= config.trusted_track_fraction
             and point_fit.median_px <= config.trusted_track_px_fraction * diagonal
         )
-        if trusted or coarse_loss(point_fit.x) < coarse_loss(x):
-            x = point_fit.x
-            method.insert(-1, "pnp")
-        say(f"gripper tracked in {int(valid.sum())}/{len(valid)} frames; PnP median {point_fit.median_px:.1f} px")
-        return x
+        if trusted:
+            return point_fit.x, True, True
+        coarse_loss = SilhouetteLoss(model, coarse, regions, config.levels[0], static_fraction=config.static_fraction)
+        if coarse_loss(point_fit.x) < coarse_loss(x):
+            return point_fit.x, False, True
+        return x, False, False
 
     search = config.view_search
+    found = None
     if search is not None:
         # First the wide search from the initial camera, against the camera-free region (no twin has
-        # shaped it); the initial camera is kept unless a candidate is clearly better. Then the gripper
-        # tracked with that camera as prior and PnP.
+        # shaped it). Then its best candidate and the initial camera are judged by the gripper track
+        # each gives: the one whose track is trusted wins; where both are, the candidate wins only if
+        # its silhouette is clearly better (ViewSearchConfig.min_gain); where neither is, if better.
         subset = [evenly_spaced(f, max(3, config.search_frames // len(data))) for f in loss_frames]
         moving = [r[f] for r, f in zip(camera_free, subset, strict=True)]
         searched = [posed_at(twin.coarse, d, f, 0.0) for d, f in zip(data, subset, strict=True)]
         found = view_search(searched, moving, initial, search, config.static_fraction)
         best = 1 - found.candidates[0][0] if found.candidates else float("nan")
         say(f"view search: best candidate IoU {best:.3f}, refined start {1 - found.start_loss:.3f}")
-        if found.replaced_start:
-            model = CameraModel(found.camera)
-            regions = refresh(x, 0.0)
+    x_start, start_trusted, start_pnp = track_and_pnp(x)
+    use_search = False
+    if found is not None and found.candidates:
+        model = CameraModel(found.candidates[0][1])
+        regions = refresh(np.zeros(NUM_PARAMS), 0.0)
+        x_found, found_trusted, found_pnp = track_and_pnp(np.zeros(NUM_PARAMS))
+        if found_trusted != start_trusted:
+            use_search = found_trusted
+        elif start_trusted:  # both: the start keeps the benefit of the doubt
+            use_search = found.replaced_start
+        else:  # neither: the silhouette alone decides
+            use_search = found.candidates[0][0] < found.start_loss
+        say(f"tracks trusted: start {start_trusted}, search {found_trusted}; continuing from the "
+            f"{'search' if use_search else 'start'}")  # fmt: skip
+        if use_search:
+            x, used_pnp = x_found, found_pnp
             method.insert(-1, "view_search")
-    x = track_and_pnp(x)
+        else:
+            model = CameraModel(initial)
+            regions = refresh(np.zeros(NUM_PARAMS), 0.0)
+    if not use_search:
+        x, used_pnp = x_start, start_pnp
+    if used_pnp:
+        method.insert(-1, "pnp")
 
     def level_loss(level: int, shift: float, regions: list[np.ndarray]) -> SilhouetteLoss:
         long_side = config.levels[level]
