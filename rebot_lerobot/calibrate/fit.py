@@ -351,8 +351,8 @@ def _register(
     if search is not None:
         # First the wide search from the initial camera, against the camera-free region (no twin has
         # shaped it). Then its best candidate and the initial camera are judged by the gripper track
-        # each gives: the one whose track is trusted wins; where both are, the candidate wins only if
-        # its silhouette is clearly better (ViewSearchConfig.min_gain); where neither is, if better.
+        # each gives: the one whose track is trusted wins; where both or neither are, the candidate
+        # wins only if its silhouette is clearly better (ViewSearchConfig.min_gain).
         subset = [evenly_spaced(f, max(3, config.search_frames // len(data))) for f in loss_frames]
         moving = [r[f] for r, f in zip(camera_free, subset, strict=True)]
         searched = [posed_at(twin.coarse, d, f, 0.0) for d, f in zip(data, subset, strict=True)]
@@ -365,12 +365,8 @@ def _register(
         model = CameraModel(found.candidates[0][1])
         regions = refresh(np.zeros(NUM_PARAMS), 0.0)
         x_found, found_trusted, found_pnp = track_and_pnp(np.zeros(NUM_PARAMS))
-        if found_trusted != start_trusted:
-            use_search = found_trusted
-        elif start_trusted:  # both: the start keeps the benefit of the doubt
-            use_search = found.replaced_start
-        else:  # neither: the silhouette alone decides
-            use_search = found.candidates[0][0] < found.start_loss
+        # Where both tracks or neither are trusted, the start keeps the benefit of the doubt.
+        use_search = found_trusted if found_trusted != start_trusted else found.replaced_start
         say(f"tracks trusted: start {start_trusted}, search {found_trusted}; continuing from the "
             f"{'search' if use_search else 'start'}")  # fmt: skip
         if use_search:

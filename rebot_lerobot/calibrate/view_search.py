@@ -86,7 +86,7 @@ class ViewSearchConfig:
     pose_keep: int = 2
     pose_long_side: int = 80
     pose_evals: int = 150
-    min_gain: float = 0.05
+    min_gain: float = 0.02
 
     def __post_init__(self) -> None:
         if self.long_side < 16 or self.pose_long_side < 16:
