@@ -53,6 +53,6 @@ def test_scan_finds_the_focal_back_along_the_valley() -> None:
     assert pose_error(model.calibration(slid), truth)[0] > 0.05
     found, value, scores = focal_scan(loss, slid, target, (0.8, 0.87, 0.93, 1.07), evals=60)
     assert set(scores) == {0.8, 0.87, 0.93, 1.07}
-    assert value <= loss(slid)
+    assert found is not slid and value < loss(slid)
     position_m, _, focal = pose_error(model.calibration(found), truth)
     assert position_m < 0.02 and abs(focal) < 0.03, (position_m, focal)

@@ -16,9 +16,10 @@ Pipeline for one camera of one or several episodes (several = one scene, one sha
    shortlisted cheaply, ranked by silhouette IoU, the best few refined.
 3. **View search.** :func:`~rebot_lerobot.calibrate.view_search.view_search`: viewpoints about the
    workspace around the initial camera (azimuth, elevation, distance, roll), each aimed at the
-   camera-free region, scored by blurred IoU, the best refined; the initial camera is kept unless a
-   candidate is clearly better. It widens the basin from about 5 cm / 5 degrees to 20-40 cm / 20-40
-   degrees (``benchmarks/registration_basin.py``).
+   camera-free region, scored by blurred IoU, the best refined; the best and the initial camera are
+   judged by their gripper tracks (step 4), the initial kept unless the best is trusted or clearly
+   better. On ``benchmarks/registration_basin.py`` successes from 10-40 cm / 10-40 degree starts went
+   from 0 of 3 to 2 of 3 per level.
 4. **Gripper + PnP.** The gripper is tracked in the real region by matching the twin's gripper
    silhouette (:func:`~rebot_lerobot.calibrate.track.track_gripper`) with the camera so far as prior,
    and a RANSAC PnP + robust Levenberg-Marquardt fits pose, focal and a small correction of the
@@ -266,6 +267,8 @@ def _register(
         return out
 
     coarse = posed_list(twin.coarse, 0.0)
+    # The searches score thousands of cameras: a subset of the loss frames (indices into them) ranks them.
+    subset = [evenly_spaced(np.arange(len(f)), max(3, config.search_frames // len(data))) for f in loss_frames]
     centre = np.median(np.concatenate([p.tcp for p in coarse]), axis=0)
 
     initial, init_label = resolve_init(init, robot_type, W, H)
@@ -273,8 +276,6 @@ def _register(
     method = ["silhouette"]
     if initial is None:
         say("no initial camera: global search")
-        # The search scores thousands of cameras: a subset of the loss frames is enough to rank them.
-        subset = [evenly_spaced(np.arange(len(f)), max(3, config.search_frames // len(data))) for f in loss_frames]
         raw = [d.region_raw[f[i]] for d, f, i in zip(data, loss_frames, subset, strict=True)]
         centres, blobs = [], []
         for d in data:
@@ -304,7 +305,7 @@ def _register(
     x = np.zeros(NUM_PARAMS)
     regions = refresh(x, 0.0)
 
-    # Gripper tracking + PnP from the initial camera, kept only where it improves the silhouette.
+    # Gripper tracking + PnP (from the initial camera and from the view search's best).
     diagonal = float(np.hypot(W, H))
     all_posed = [posed_at(twin.fine, d, np.arange(len(d.frames)), 0.0) for d in data]
 
@@ -353,15 +354,15 @@ def _register(
         # shaped it). Then its best candidate and the initial camera are judged by the gripper track
         # each gives: the one whose track is trusted wins; where both or neither are, the candidate
         # wins only if its silhouette is clearly better (ViewSearchConfig.min_gain).
-        subset = [evenly_spaced(f, max(3, config.search_frames // len(data))) for f in loss_frames]
-        moving = [r[f] for r, f in zip(camera_free, subset, strict=True)]
-        searched = [posed_at(twin.coarse, d, f, 0.0) for d, f in zip(data, subset, strict=True)]
+        moving = [r[f[i]] for r, f, i in zip(camera_free, loss_frames, subset, strict=True)]
+        searched = [p.subset(i) for p, i in zip(coarse, subset, strict=True)]
         found = view_search(searched, moving, initial, search, config.static_fraction)
         best = 1 - found.candidates[0][0] if found.candidates else float("nan")
         say(f"view search: best candidate IoU {best:.3f}, refined start {1 - found.start_loss:.3f}")
-    x_start, start_trusted, start_pnp = track_and_pnp(x)
-    use_search = False
+    x, start_trusted, used_pnp = track_and_pnp(x)
     if found is not None and found.candidates:
+        # The start's evidence is kept to come back to: refresh recomputes the region (segmentation).
+        start_state = (model, regions, [(d.region_raw, d.region) for d in data])
         model = CameraModel(found.candidates[0][1])
         regions = refresh(np.zeros(NUM_PARAMS), 0.0)
         x_found, found_trusted, found_pnp = track_and_pnp(np.zeros(NUM_PARAMS))
@@ -373,10 +374,9 @@ def _register(
             x, used_pnp = x_found, found_pnp
             method.insert(-1, "view_search")
         else:
-            model = CameraModel(initial)
-            regions = refresh(np.zeros(NUM_PARAMS), 0.0)
-    if not use_search:
-        x, used_pnp = x_start, start_pnp
+            model, regions, kept = start_state
+            for d, (region_raw, region) in zip(data, kept, strict=True):
+                d.region_raw, d.region = region_raw, region
     if used_pnp:
         method.insert(-1, "pnp")
 

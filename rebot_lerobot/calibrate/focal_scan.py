@@ -3,10 +3,10 @@
 A camera twice as far with twice the focal length sees the workspace at the same size; only
 perspective (near parts larger than far ones) tells them apart. The silhouette loss is therefore a
 long, curved valley along this "dolly zoom", and Nelder-Mead, started off its floor, stops wherever the
-valley bends: on the basin benchmark's scenes the fit ended 4-7 cm off with the focal 5-13% off at IoU
-0.92-0.96, where the true camera scores 0.98. :func:`focal_scan` walks the valley explicitly: for each
-focal factor the camera is moved along its optical axis until the workspace centre is that factor deeper, its pose
-refitted briefly with the focal held, and the best is kept.
+valley bends: on the basin benchmark's scenes the fit ended 2.6-7.3 cm off with the focal 4-13% off at
+IoU 0.92-0.96, where the runs that ended within 1 cm scored 0.98. :func:`focal_scan` walks the valley
+explicitly: for each focal factor the camera is moved along its optical axis until the workspace centre
+is that factor deeper, its pose refitted briefly with the focal held, and the best is kept.
 """
 
 from __future__ import annotations
@@ -49,7 +49,8 @@ def focal_scan(
         evals: Nelder-Mead evaluations of the pose refit per factor.
 
     Returns:
-        The best parameters, their loss, and the loss per factor.
+        The best parameters (``x`` itself, the same object, when no factor beats it), their loss, and
+        the loss per factor.
     """
     scores: dict[float, float] = {}
     best_x, best_value = x, loss(x)

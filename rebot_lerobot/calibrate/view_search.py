@@ -36,17 +36,22 @@ class ViewSearchResult:
     """What :func:`view_search` found.
 
     Attributes:
-        camera: The camera to continue from: the best candidate, or the start itself (unrefined) when
-            no candidate beat the refined start by ``min_gain``.
-        replaced_start: Whether ``camera`` is a candidate.
+        start: The rough camera the search began from.
+        start_loss: The start's loss after the same pose refinement as the candidates'.
         candidates: ``(loss, camera)`` of the pose-refined candidates, best first (``1 - soft IoU``).
-        start_loss: The refined start's loss on the same evidence.
+        replaced_start: Whether the best candidate beat the refined start by ``min_gain``.
     """
 
-    camera: CameraCalibration
-    replaced_start: bool
-    candidates: list[tuple[float, CameraCalibration]]
+    start: CameraCalibration
     start_loss: float
+    candidates: list[tuple[float, CameraCalibration]]
+    replaced_start: bool
+
+    @property
+    def camera(self) -> CameraCalibration:
+        """The camera to continue from: the best candidate where it replaced the start, else the start
+        itself (unrefined)."""
+        return self.candidates[0][1] if self.replaced_start else self.start
 
 
 @dataclass(frozen=True)
@@ -109,17 +114,14 @@ def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return rotation_matrix(axis / sine * np.arctan2(sine, float(a @ b)))
 
 
-def _moments(masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per frame of ``(F, h, w)`` bool: centroid ``(F, 2)`` (x, y) and spread ``(F,)`` (RMS radius, pixels);
-    NaN where a frame has fewer than 3 pixels."""
+def _centroids(masks: np.ndarray) -> np.ndarray:
+    """Centroid ``(F, 2)`` (x, y, pixels) per frame of ``(F, h, w)`` bool; NaN where a frame has fewer than 3 pixels."""
     centroids = np.full((len(masks), 2), np.nan)
-    spreads = np.full(len(masks), np.nan)
     for index, mask in enumerate(masks):
         ys, xs = np.nonzero(mask)
         if len(xs) >= 3:
             centroids[index] = xs.mean(), ys.mean()
-            spreads[index] = np.sqrt(xs.var() + ys.var())
-    return centroids, spreads
+    return centroids
 
 
 def _blurred(masks: np.ndarray, sigma: float) -> np.ndarray:
@@ -147,9 +149,7 @@ class _Scorer:
             for r in regions
         ]
         self.targets = [_blurred(s, config.blur_sigma_px) for s in small]
-        moments = [_moments(s) for s in small]
-        self.centroids = np.concatenate([c for c, _ in moments])
-        self.spreads = np.concatenate([s for _, s in moments])
+        self.centroids = np.concatenate([_centroids(s) for s in small])
         self.centre = np.median(np.concatenate([p.tcp for p in self.posed]), axis=0)
 
     def render(self, R_cw: np.ndarray, centre: np.ndarray) -> list[np.ndarray]:
@@ -170,8 +170,8 @@ class _Scorer:
         """The camera turned about its centre onto the region, and its masks; None when the twin and the
         region share fewer than 3 frames with pixels."""
         for _ in range(self.config.aim_rounds):
-            centroids, spreads = _moments(np.concatenate(self.render(R_cw, centre)))
-            both = np.isfinite(spreads) & np.isfinite(self.spreads)
+            centroids = _centroids(np.concatenate(self.render(R_cw, centre)))
+            both = np.isfinite(centroids[:, 0]) & np.isfinite(self.centroids[:, 0])
             if both.sum() < 3:
                 return None
             twin_ray = self.K_inverse @ np.r_[centroids[both].mean(axis=0), 1.0]
@@ -265,4 +265,4 @@ def view_search(
     candidates = sorted((pose_refined(camera) for _, camera in refined[: config.pose_keep]), key=lambda r: r[0])
     start_loss, _ = pose_refined(start)
     replaced = bool(candidates) and candidates[0][0] < start_loss - config.min_gain
-    return ViewSearchResult(candidates[0][1] if replaced else start, replaced, candidates, start_loss)
+    return ViewSearchResult(start, start_loss, candidates, replaced)
