@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import rebot_lerobot.calibrate.fit as fit_module
 from rebot_lerobot.calibrate import (
     CalibrationError,
     CameraModel,
@@ -30,7 +31,8 @@ from rebot_lerobot.calibrate import (
 )
 from rebot_lerobot.calibrate.__main__ import main as calibrate_main
 from rebot_lerobot.calibrate.pnp import rotation_matrix
-from rebot_lerobot.camera import CameraCalibration
+from rebot_lerobot.calibrate.view_search import ViewSearchResult
+from rebot_lerobot.camera import CameraCalibration, perturbed_camera, pose_error
 from rebot_lerobot.episode import Episode
 from rebot_lerobot.frames import ArrayFrames
 from rebot_lerobot.replay.controller import track_states
@@ -256,6 +258,30 @@ def test_registration_recovers_known_camera_and_time_offset(synthetic: dict[str,
     again = register(episode, "image_0", init="simplerenv_bridge", config=FAST, cache_dir=tmp_path / "cache")
     assert again.cached and again.silhouette_iou == pytest.approx(result.silhouette_iou, abs=1e-4)
     np.testing.assert_allclose(again.calibration.T_world_from_camera, found.T_world_from_camera)
+
+
+def test_a_start_that_ends_unconfident_falls_back_to_the_other(
+    synthetic: dict[str, object], monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # The view search's candidate is made a wrong camera that wins the coarse comparison (no track is
+    # trusted: the threshold is 0), as Bridge episode 3's wrong basin did from a moved preset. Its fit
+    # ends not confident; the preset's start must then be fitted too and its confident result kept.
+    episode: Episode = synthetic["episode"]
+    truth: CameraCalibration = synthetic["truth"]
+    wrong = perturbed_camera(truth, 0.30, 30.0, np.random.default_rng(7))
+
+    def misleading_search(posed: object, regions: object, start: CameraCalibration, *rest: object) -> ViewSearchResult:
+        return ViewSearchResult(start=start, start_loss=0.5, candidates=[(0.1, wrong)], replaced_start=True)
+
+    monkeypatch.setattr(fit_module, "view_search", misleading_search)
+    config = replace(FAST, trusted_track_px_fraction=0.0)
+    result = register(episode, "image_0", init="simplerenv_bridge", config=config, log=True)
+    log = capsys.readouterr().out
+    assert "continuing from the search" in log
+    assert "not confident from the view_search: fitting from the other start" in log
+    position_m, rotation_deg, _ = pose_error(result.calibration, truth)
+    assert result.confident and position_m < 0.01 and rotation_deg < 1.0, (position_m, rotation_deg)
+    assert "view_search" not in result.calibration.extra["method"]
 
 
 def test_evaluate_scores_a_given_camera_without_moving_it(synthetic: dict[str, object], tmp_path: Path) -> None:

@@ -6,31 +6,12 @@ import numpy as np
 import pytest
 
 from rebot_lerobot.calibrate.evidence import Twin, evenly_spaced
-from rebot_lerobot.calibrate.focal_scan import dolly_zoom, focal_scan
+from rebot_lerobot.calibrate.focal_scan import focal_scan
 from rebot_lerobot.calibrate.loss import SilhouetteLoss
-from rebot_lerobot.calibrate.pnp import NUM_PARAMS, CameraModel
-from rebot_lerobot.calibrate.silhouette import project_points
+from rebot_lerobot.calibrate.pnp import NUM_PARAMS, CameraModel, dolly_zoom
 from rebot_lerobot.camera import pose_error
-from rebot_lerobot.twin.camera import camera_preset
 from rebot_lerobot.twin.robots import RobotError
 from tests.test_calibrate import make_synthetic
-
-
-def test_dolly_zoom_keeps_the_target_where_it_was_and_as_large() -> None:
-    camera = camera_preset("simplerenv_bridge").scaled(320, 240)
-    model = CameraModel(camera)
-    target = np.array([0.3, 0.0, 0.05])
-    near = target + np.array([[0.0, 0.0, 0.0], [0.01, 0.0, 0.0], [0.0, 0.01, 0.0]])
-    x = dolly_zoom(model, np.zeros(NUM_PARAMS), target, 1.2)
-    assert x[6] == pytest.approx(np.log(1.2))
-    before, _ = project_points(near, *model.matrices(np.zeros(NUM_PARAMS)))
-    after, _ = project_points(near, *model.matrices(x))
-    assert after[0] == pytest.approx(before[0], abs=1e-6)
-    # A centimetre beside the target spans the same pixels to first order (only perspective differs).
-    np.testing.assert_allclose(after[1:] - after[0], before[1:] - before[0], rtol=0.02)
-    _, depth_before = project_points(target, *model.matrices(np.zeros(NUM_PARAMS)))
-    _, depth_after = project_points(target, *model.matrices(x))
-    assert depth_after == pytest.approx(1.2 * depth_before)
 
 
 def test_scan_finds_the_focal_back_along_the_valley() -> None:

@@ -74,6 +74,10 @@ class RegistrationConfig:
             the quality figures; None = for robots with a distinctive colour only
             (:data:`REFINE_ROBOTS`: the black WidowX; the white-and-black Panda on white tables is not).
         refine_band_fraction: Half width of that refinement's band around the twin (diagonal fraction).
+        orbit_coordinates: The local fit's Nelder-Mead moves the camera in orbit coordinates about the
+            workspace centre (:func:`~rebot_lerobot.calibrate.pnp.orbit_basis`: pan, orbit, distance,
+            dolly zoom) rather than in the plain rotation / centre / focal parameters, whose valleys
+            (a sideways move against a pan, a zoom against a move closer) it walks slowly.
         static_fraction: Pixels the twin covers in at least this fraction of the frames are left out
             of the silhouette loss and of the observable IoU: the real region is moving foreground, which
             cannot see robot parts that never move (a DROID camera's view of the Panda's base and
@@ -117,6 +121,7 @@ class RegistrationConfig:
     subframe_step: float = 0.25
     refine_region: bool | None = None
     refine_band_fraction: float = 0.03
+    orbit_coordinates: bool = True
     static_fraction: float | None = 0.9
     trusted_track_fraction: float = 0.6
     trusted_track_px_fraction: float = 0.003

@@ -17,9 +17,10 @@ Pipeline for one camera of one or several episodes (several = one scene, one sha
 3. **View search.** :func:`~rebot_lerobot.calibrate.view_search.view_search`: viewpoints about the
    workspace around the initial camera (azimuth, elevation, distance, roll), each aimed at the
    camera-free region, scored by blurred IoU, the best refined; the best and the initial camera are
-   judged by their gripper tracks (step 4), the initial kept unless the best is trusted or clearly
-   better. On ``benchmarks/registration_basin.py`` successes from 10-40 cm / 10-40 degree starts went
-   from 0 of 3 to 2 of 3 per level.
+   judged by their gripper tracks (step 4), the initial preferred unless the best is trusted or
+   clearly better. The preferred start is fitted (steps 5-6); where it ends not confident the other is
+   fitted too and the better end kept (a wrong basin can win the coarse comparison). The basin and
+   its figures: ``benchmarks/registration_basin.py`` and the README.
 4. **Gripper + PnP.** The gripper is tracked in the real region by matching the twin's gripper
    silhouette (:func:`~rebot_lerobot.calibrate.track.track_gripper`) with the camera so far as prior,
    and a RANSAC PnP + robust Levenberg-Marquardt fits pose, focal and a small correction of the
@@ -29,7 +30,8 @@ Pipeline for one camera of one or several episodes (several = one scene, one sha
    silhouette and the real region over up to ``loss_frames`` frames (leaving out pixels the twin covers
    in almost every frame: the moving-foreground region cannot see robot parts that never move),
    coarse to fine (80, 160, 320 px long side), pose + focal (+ pixel aspect after a global search; the
-   focal is held where the cameras' intrinsics are known: DROID's ZED 2). After the coarse level the loss
+   focal is held where the cameras' intrinsics are known: DROID's ZED 2), Nelder-Mead moving the camera
+   in orbit coordinates about the workspace centre (``orbit_coordinates``). After the coarse level the loss
    is evaluated for each video-to-state offset in ``time_offsets`` (frames; states interpolated in
    joint space), the best ``offset_candidates`` get a short coarse fit each, and the finer levels run
    at the best of those; ``subframe_step`` either side is tried last. Where the focal is fitted, a
@@ -53,6 +55,7 @@ Results are cached on disk per episode(s) + camera + video identity + parameters
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -62,6 +65,7 @@ import numpy as np
 from rebot_lerobot.calibrate.cache import RegistrationCache, fingerprint
 from rebot_lerobot.calibrate.config import KNOWN_INTRINSICS_ROBOTS, Registration, RegistrationConfig, refines
 from rebot_lerobot.calibrate.evidence import (
+    EpisodeData,
     Twin,
     episode_data,
     evenly_spaced,
@@ -81,6 +85,23 @@ from rebot_lerobot.calibrate.view_search import view_search
 from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.episode import Episode
 from rebot_lerobot.timing import stage
+
+
+@dataclasses.dataclass
+class _Start:
+    """A camera the local fit can start from, with the evidence (real regions) it was judged by."""
+
+    label: str
+    model: CameraModel
+    x: np.ndarray
+    used_pnp: bool
+    regions: list[np.ndarray]
+    region_state: list[tuple[np.ndarray, np.ndarray]]
+
+
+def _region_state(data: list[EpisodeData]) -> list[tuple[np.ndarray, np.ndarray]]:
+    # refresh() rewrites each episode's region in place (segmentation shaped by the current twin).
+    return [(d.region_raw.copy(), d.region.copy()) for d in data]
 
 
 def default_static_camera(episode: Episode) -> str | None:
@@ -273,7 +294,7 @@ def _register(
 
     initial, init_label = resolve_init(init, robot_type, W, H)
     fit_focal = config.fit_focal if config.fit_focal is not None else robot_type not in KNOWN_INTRINSICS_ROBOTS
-    method = ["silhouette"]
+    base_method = ["silhouette"]
     if initial is None:
         say("no initial camera: global search")
         raw = [d.region_raw[f[i]] for d, f, i in zip(data, loss_frames, subset, strict=True)]
@@ -295,7 +316,7 @@ def _register(
             fit_focal=fit_focal,
             static_fraction=config.static_fraction,
         )
-        method.insert(0, "global_search")
+        base_method.insert(0, "global_search")
     initial.extra.setdefault("preset", init_label)
     model = CameraModel(initial)
     fit_aspect = config.fit_aspect if config.fit_aspect is not None else init_label == "search"
@@ -359,26 +380,18 @@ def _register(
         found = view_search(searched, moving, initial, search, config.static_fraction)
         best = 1 - found.candidates[0][0] if found.candidates else float("nan")
         say(f"view search: best candidate IoU {best:.3f}, refined start {1 - found.start_loss:.3f}")
-    x, start_trusted, used_pnp = track_and_pnp(x)
+    x, start_trusted, start_pnp = track_and_pnp(x)
+    starts = [_Start("start", model, x, start_pnp, regions, _region_state(data))]
     if found is not None and found.candidates:
-        # The start's evidence is kept to come back to: refresh recomputes the region (segmentation).
-        start_state = (model, regions, [(d.region_raw, d.region) for d in data])
         model = CameraModel(found.candidates[0][1])
         regions = refresh(np.zeros(NUM_PARAMS), 0.0)
         x_found, found_trusted, found_pnp = track_and_pnp(np.zeros(NUM_PARAMS))
+        searched_start = _Start("view_search", model, x_found, found_pnp, regions, _region_state(data))
         # Where both tracks or neither are trusted, the start keeps the benefit of the doubt.
         use_search = found_trusted if found_trusted != start_trusted else found.replaced_start
         say(f"tracks trusted: start {start_trusted}, search {found_trusted}; continuing from the "
             f"{'search' if use_search else 'start'}")  # fmt: skip
-        if use_search:
-            x, used_pnp = x_found, found_pnp
-            method.insert(-1, "view_search")
-        else:
-            model, regions, kept = start_state
-            for d, (region_raw, region) in zip(data, kept, strict=True):
-                d.region_raw, d.region = region_raw, region
-    if used_pnp:
-        method.insert(-1, "pnp")
+        starts.insert(0 if use_search else 1, searched_start)
 
     def level_loss(level: int, shift: float, regions: list[np.ndarray]) -> SilhouetteLoss:
         long_side = config.levels[level]
@@ -390,65 +403,104 @@ def _register(
             static_fraction=config.static_fraction,
         )
 
-    def offset_scores(level: int, offsets: Sequence[float]) -> dict[float, float]:
-        return {float(o): level_loss(level, o, regions)(x) for o in offsets}
+    def local_fit(start: _Start) -> Registration:
+        """Silhouette levels, time offset, sub-frame offset and focal scan from ``start``, then quality."""
+        nonlocal model
+        model, x, regions = start.model, start.x, start.regions
+        for d, (region_raw, region) in zip(data, start.region_state, strict=True):
+            d.region_raw, d.region = region_raw.copy(), region.copy()
+        method = list(base_method)
+        if start.label == "view_search":
+            method.insert(-1, "view_search")
+        if start.used_pnp:
+            method.insert(-1, "pnp")
 
-    # Coarse silhouette level at offset 0, then the time offset, then the finer levels at that offset.
-    shift = 0.0
-    for level, evals in enumerate(config.evals):
-        regions = refresh(x, shift, refine=level == len(config.evals) - 1)
-        loss = level_loss(level, shift, regions)
-        x, value = refine_camera(loss, x, free, simplex_steps(model, centre, free, 1.0 / (1 + level)), evals)
-        say(f"level {config.levels[level]}px, offset {shift:+.2f}: IoU {1 - value:.3f}")
-        if level == 0 and config.time_offsets:
-            scores = offset_scores(min(1, len(config.levels) - 1), config.time_offsets)
-            say("time offsets: " + ", ".join(f"{s:+.1f}:{1 - v:.3f}" for s, v in scores.items()))
-            # The camera just fitted at offset 0 absorbs part of a real offset (with few loss frames it
-            # can score best at 0): the best few offsets each get a short fit of their own to choose by.
-            # The finer levels start from the camera fitted at 0, as with a single candidate.
-            ranked = sorted(scores, key=lambda s: (round(scores[s], 4), abs(s)))[: config.offset_candidates]
-            if len(ranked) > 1:
-                fitted = {
-                    o: refine_camera(
-                        level_loss(0, o, regions), x, free, simplex_steps(model, centre, free), evals // 2
-                    )[1]
-                    for o in ranked
-                }
-                say("refitted offsets: " + ", ".join(f"{s:+.1f}:{1 - v:.3f}" for s, v in fitted.items()))
-                scores = fitted
-            shift = min(scores, key=lambda s: (round(scores[s], 4), abs(s)))
-    if config.time_offsets and config.subframe_step > 0:
-        # Sub-frame: the neighbours of the chosen offset at the finest level.
-        last = len(config.levels) - 1
-        scores = offset_scores(last, [shift - config.subframe_step, shift, shift + config.subframe_step])
-        best = min(scores, key=lambda s: (round(scores[s], 4), abs(s - shift)))
-        if best != shift:
-            shift = best
-            regions = refresh(x, shift, refine=True)
+        def offset_scores(level: int, offsets: Sequence[float]) -> dict[float, float]:
+            return {float(o): level_loss(level, o, regions)(x) for o in offsets}
+
+        # Coarse silhouette level at offset 0, then the time offset, then the finer levels at that offset.
+        shift = 0.0
+        orbit = centre if config.orbit_coordinates else None
+        for level, evals in enumerate(config.evals):
+            regions = refresh(x, shift, refine=level == len(config.evals) - 1)
+            loss = level_loss(level, shift, regions)
             x, value = refine_camera(
-                level_loss(last, shift, regions),
-                x,
-                free,
-                simplex_steps(model, centre, free, 0.3),
-                config.evals[-1] // 2,
+                loss, x, free, simplex_steps(model, centre, free, 1.0 / (1 + level)), evals, target=orbit
             )
-            say(f"sub-frame offset {shift:+.2f}: IoU {1 - value:.3f}")
+            say(f"level {config.levels[level]}px, offset {shift:+.2f}: IoU {1 - value:.3f}")
+            if level == 0 and config.time_offsets:
+                scores = offset_scores(min(1, len(config.levels) - 1), config.time_offsets)
+                say("time offsets: " + ", ".join(f"{s:+.1f}:{1 - v:.3f}" for s, v in scores.items()))
+                # The camera just fitted at offset 0 absorbs part of a real offset (with few loss frames it
+                # can score best at 0): the best few offsets each get a short fit of their own to choose by.
+                # The finer levels start from the camera fitted at 0, as with a single candidate.
+                ranked = sorted(scores, key=lambda s: (round(scores[s], 4), abs(s)))[: config.offset_candidates]
+                if len(ranked) > 1:
+                    fitted = {
+                        o: refine_camera(
+                            level_loss(0, o, regions),
+                            x,
+                            free,
+                            simplex_steps(model, centre, free),
+                            evals // 2,
+                            target=orbit,
+                        )[1]
+                        for o in ranked
+                    }
+                    say("refitted offsets: " + ", ".join(f"{s:+.1f}:{1 - v:.3f}" for s, v in fitted.items()))
+                    scores = fitted
+                shift = min(scores, key=lambda s: (round(scores[s], 4), abs(s)))
+        if config.time_offsets and config.subframe_step > 0:
+            # Sub-frame: the neighbours of the chosen offset at the finest level.
+            last = len(config.levels) - 1
+            scores = offset_scores(last, [shift - config.subframe_step, shift, shift + config.subframe_step])
+            best = min(scores, key=lambda s: (round(scores[s], 4), abs(s - shift)))
+            if best != shift:
+                shift = best
+                regions = refresh(x, shift, refine=True)
+                x, value = refine_camera(
+                    level_loss(last, shift, regions),
+                    x,
+                    free,
+                    simplex_steps(model, centre, free, 0.3),
+                    config.evals[-1] // 2,
+                    target=orbit,
+                )
+                say(f"sub-frame offset {shift:+.2f}: IoU {1 - value:.3f}")
 
-    if free[6] and config.focal_factors:
-        # The focal length along its valley with the distance (see focal_scan), scanned at the
-        # second-finest level; a camera it finds is polished at the finest and kept only if better there.
-        last = len(config.levels) - 1
-        scan_loss = level_loss(max(0, last - 1), shift, regions)
-        scanned, _, scores = focal_scan(scan_loss, x, centre, config.focal_factors, config.focal_scan_evals)
-        say("focal scan: " + ", ".join(f"x{f:.2f}:{1 - v:.3f}" for f, v in scores.items()))
-        if scanned is not x:
-            final_loss = level_loss(last, shift, regions)
-            polished, value = refine_camera(
-                final_loss, scanned, free, simplex_steps(model, centre, free, 0.3), config.evals[-1] // 2
-            )
-            if value < final_loss(x):
-                x = polished
-                method.append("focal_scan")
-                say(f"focal scan kept: IoU {1 - value:.3f}")
+        if free[6] and config.focal_factors:
+            # The focal length along its valley with the distance (see focal_scan), scanned at the
+            # second-finest level; a camera it finds is polished at the finest and kept only if better there.
+            last = len(config.levels) - 1
+            scan_loss = level_loss(max(0, last - 1), shift, regions)
+            scanned, _, scores = focal_scan(scan_loss, x, centre, config.focal_factors, config.focal_scan_evals)
+            say("focal scan: " + ", ".join(f"x{f:.2f}:{1 - v:.3f}" for f, v in scores.items()))
+            if scanned is not x:
+                final_loss = level_loss(last, shift, regions)
+                polished, value = refine_camera(
+                    final_loss,
+                    scanned,
+                    free,
+                    simplex_steps(model, centre, free, 0.3),
+                    config.evals[-1] // 2,
+                    target=orbit,
+                )
+                if value < final_loss(x):
+                    x = polished
+                    method.append("focal_scan")
+                    say(f"focal scan kept: IoU {1 - value:.3f}")
+        return measure_quality(data, camera, twin, model, x, shift, initial, init_label, method, config, say)
 
-    return measure_quality(data, camera, twin, model, x, shift, initial, init_label, method, config, say)
+    # The preferred start's fit is used when it ends confident. Otherwise the other start is fitted too
+    # (the coarse scores that chose between them can prefer a wrong basin: Bridge episode 3 from a start
+    # 10 cm / 10 degrees off went from IoU 0.829 to 0.247 when the search's candidate won by 0.05), and
+    # the better of the two ends is kept.
+    results: list[Registration] = []
+    for start in starts:
+        result = local_fit(start)
+        if result.confident:
+            return result
+        results.append(result)
+        if len(starts) > 1 and len(results) < len(starts):
+            say(f"not confident from the {start.label}: fitting from the other start")
+    return max(results, key=lambda r: (r.silhouette_iou, -r.reprojection_px_median))

@@ -16,20 +16,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from rebot_lerobot.calibrate.loss import SilhouetteLoss, refine_camera, simplex_steps
-from rebot_lerobot.calibrate.pnp import POSE, CameraModel
-
-
-def dolly_zoom(model: CameraModel, x: np.ndarray, target: np.ndarray, factor: float) -> np.ndarray:
-    """Parameters ``x`` (8,) with the focal length times ``factor`` and the camera moved back along its
-    optical axis until ``target`` (3,) (metres) is ``factor`` times as deep: ``target`` keeps its pixel
-    and its image scale."""
-    out = x.copy()
-    T_world_from_camera = model.calibration(x).T_world_from_camera
-    forward = T_world_from_camera[:3, 2]
-    depth = float((target - T_world_from_camera[:3, 3]) @ forward)
-    out[3:6] -= forward * depth * (factor - 1.0)
-    out[6] += np.log(factor)
-    return out
+from rebot_lerobot.calibrate.pnp import POSE, dolly_zoom
 
 
 def focal_scan(
@@ -56,7 +43,9 @@ def focal_scan(
     best_x, best_value = x, loss(x)
     for factor in factors:
         start = dolly_zoom(loss.model, x, target, float(factor))
-        fitted, value = refine_camera(loss, start, POSE, simplex_steps(loss.model, target, POSE, 0.3), evals)
+        fitted, value = refine_camera(
+            loss, start, POSE, simplex_steps(loss.model, target, POSE, 0.3), evals, target=target
+        )
         scores[float(factor)] = value
         if value < best_value:
             best_x, best_value = fitted, value

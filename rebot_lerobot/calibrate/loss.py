@@ -5,7 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from rebot_lerobot.calibrate.pnp import CameraModel, nelder_mead
+from rebot_lerobot.calibrate.pnp import CameraModel, nelder_mead, orbit_basis
 from rebot_lerobot.calibrate.silhouette import PosedRobot, rasterize_window
 
 
@@ -137,27 +137,53 @@ def simplex_steps(model: CameraModel, target: np.ndarray, free: np.ndarray, scal
 
 
 def refine_camera(
-    loss: SilhouetteLoss, x0: np.ndarray, free: np.ndarray, steps: np.ndarray, evals: int, restarts: int = 2
+    loss: SilhouetteLoss,
+    x0: np.ndarray,
+    free: np.ndarray,
+    steps: np.ndarray,
+    evals: int,
+    restarts: int = 2,
+    target: np.ndarray | None = None,
 ) -> tuple[np.ndarray, float]:
-    """Nelder-Mead over the free parameters, restarted from the best point with a smaller simplex."""
+    """Nelder-Mead over the free parameters, restarted from the best point with a smaller simplex.
+
+    Args:
+        loss: The loss to minimise (its ``model`` parametrises ``x``).
+        x0: Start (8,).
+        free: Which parameters move (8,) bool.
+        steps: Initial simplex edges of the free parameters (:func:`simplex_steps`).
+        evals: Evaluation budget.
+        restarts: Restarts from the best point, each with half the simplex.
+        target: Where given (3,) (metres; the workspace centre), the simplex moves along
+            :func:`~rebot_lerobot.calibrate.pnp.orbit_basis` about it (re-derived at each restart):
+            coordinate ``j`` of ``free`` is that basis's motion ``j`` (a centre step becomes an orbit
+            or a move along the axis, a focal step a dolly zoom), each with the same step. None =
+            the plain parameters.
+    """
     x_best = x0.copy()
     f_best = loss(x_best)
     budget = evals
     for attempt in range(restarts + 1):
         if budget <= 2 * free.sum() + 2:
             break
+        basis = orbit_basis(loss.model, x_best, target)[:, free] if target is not None else None
 
-        def objective(theta: np.ndarray, base: np.ndarray = x_best) -> float:
-            x = base.copy()
-            x[free] = theta
-            return loss(x)
+        def to_x(theta: np.ndarray, base: np.ndarray = x_best, basis: np.ndarray | None = basis) -> np.ndarray:
+            if basis is None:
+                x = base.copy()
+                x[free] = theta
+                return x
+            return base + basis @ theta
 
+        start = np.zeros(int(free.sum())) if basis is not None else x_best[free]
         theta, value, used = nelder_mead(
-            objective, x_best[free], steps * (0.5**attempt), max_evals=max(budget // (restarts + 1 - attempt), 20)
+            lambda t, to_x=to_x: loss(to_x(t)),
+            start,
+            steps * (0.5**attempt),
+            max_evals=max(budget // (restarts + 1 - attempt), 20),
         )
         budget -= used
         if value < f_best:
-            x_best = x_best.copy()
-            x_best[free] = theta
+            x_best = to_x(theta)
             f_best = value
     return x_best, f_best

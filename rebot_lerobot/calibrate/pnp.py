@@ -79,6 +79,63 @@ class CameraModel:
         return float(np.linalg.norm(np.asarray(target) - self._c0))
 
 
+def dolly_zoom(model: CameraModel, x: np.ndarray, target: np.ndarray, factor: float) -> np.ndarray:
+    """Parameters ``x`` (8,) with the focal length times ``factor`` and the camera moved back along its
+    optical axis until ``target`` (3,) (metres) is ``factor`` times as deep: ``target`` keeps its pixel
+    and its image scale."""
+    out = x.copy()
+    T_world_from_camera = model.calibration(x).T_world_from_camera
+    forward = T_world_from_camera[:3, 2]
+    depth = float((target - T_world_from_camera[:3, 3]) @ forward)
+    out[3:6] -= forward * depth * (factor - 1.0)
+    out[6] += np.log(factor)
+    return out
+
+
+def orbit_basis(model: CameraModel, x: np.ndarray, target: np.ndarray, delta: float = 1e-5) -> np.ndarray:
+    """Directions ``(8, 8)`` in parameter space (column ``j``: d x / d u_j at ``x``) of motions that
+    silhouettes tell apart, for a local fit about ``target`` (3,) (metres; the workspace centre).
+
+    ``u``: 0-2 the camera turned about its own centre (radians, its x, y, z axes); 3-4 the camera
+    moved sideways along its x / y axis *on an orbit about* ``target`` (metres of arc), turning with it
+    so the target keeps its pixel; 5 moved along its optical axis (metres); 6 the log focal with the
+    camera moved along its axis so the target keeps its image size (a dolly zoom); 7 the log pixel
+    aspect. In the plain parameters a sideways move and a pan, or a zoom and a move closer, are
+    nearly the same picture: long diagonal valleys Nelder-Mead walks slowly. Here they are axes.
+    """
+    calibration = model.calibration(x)
+    R_wc, centre = calibration.T_world_from_camera[:3, :3], calibration.T_world_from_camera[:3, 3]
+    K = calibration.K
+    depth = float((np.asarray(target) - centre) @ R_wc[:, 2])
+    distance = float(np.linalg.norm(np.asarray(target) - centre))
+
+    def params(R: np.ndarray, c: np.ndarray, K_new: np.ndarray) -> np.ndarray:
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = R.T, -R.T @ c
+        return model.params_of(K_new, T)
+
+    def orbit(axis_world: np.ndarray) -> np.ndarray:
+        turn = rotation_matrix(axis_world * delta / distance)
+        return params(turn @ R_wc, target + turn @ (centre - target), K)
+
+    x_here = params(R_wc, centre, K)
+    zoom = K.copy()
+    zoom[:2, :2] *= np.exp(delta)
+    aspect = K.copy()
+    aspect[1, 1] *= np.exp(delta)
+    moved = [
+        params(R_wc @ rotation_matrix(np.eye(3)[0] * delta), centre, K),
+        params(R_wc @ rotation_matrix(np.eye(3)[1] * delta), centre, K),
+        params(R_wc @ rotation_matrix(np.eye(3)[2] * delta), centre, K),
+        orbit(-R_wc[:, 1]),  # about the camera's y axis: the camera goes along +x
+        orbit(R_wc[:, 0]),  # about its x axis: the camera goes along +y
+        params(R_wc, centre + R_wc[:, 2] * delta, K),
+        params(R_wc, centre - R_wc[:, 2] * depth * (np.exp(delta) - 1.0), zoom),
+        params(R_wc, centre, aspect),
+    ]
+    return np.stack([(m - x_here) / delta for m in moved], axis=1)
+
+
 def nelder_mead(
     f: Callable[[np.ndarray], float],
     x0: np.ndarray,
