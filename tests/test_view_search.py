@@ -71,3 +71,7 @@ def test_config_is_checked() -> None:
         dataclasses.replace(ViewSearchConfig(), keep=0)
     with pytest.raises(ValueError, match="positive"):
         ViewSearchConfig(distance_factors=(0.0, 1.0))
+    with pytest.raises(ValueError, match="prepass_frames must be at least 3"):
+        ViewSearchConfig(prepass_frames=2)
+    with pytest.raises(ValueError, match="prepass_keep at least keep"):
+        ViewSearchConfig(prepass_keep=3, keep=4)

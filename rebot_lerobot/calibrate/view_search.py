@@ -67,6 +67,10 @@ class ViewSearchConfig:
         roll_deg: Rolls about the line of sight, relative to the start's up direction (degrees).
         distance_factors: Distances to the workspace centre, as factors of the start's.
         aim_rounds: Re-aim rounds per candidate.
+        prepass_frames: The whole grid is first scored on this many of the frames (evenly spaced over
+            the episodes), and only the best ``prepass_keep`` on all of them; None scores the grid on all.
+            Rendering is most of the search's cost.
+        prepass_keep: Grid candidates rescored on every frame after the pre-pass.
         keep: Grid candidates refined in (azimuth, elevation, roll, log distance).
         angle_step_deg: Nelder-Mead's initial step there in the angles (degrees) ...
         log_distance_step: ... and in the log of the distance.
@@ -84,6 +88,8 @@ class ViewSearchConfig:
     roll_deg: tuple[float, ...] = (-45.0, -30.0, -15.0, 0.0, 15.0, 30.0, 45.0)
     distance_factors: tuple[float, ...] = (0.7, 0.85, 1.0, 1.2, 1.45)
     aim_rounds: int = 2
+    prepass_frames: int | None = 4
+    prepass_keep: int = 60
     keep: int = 4
     angle_step_deg: float = 8.0
     log_distance_step: float = 0.1
@@ -100,8 +106,10 @@ class ViewSearchConfig:
             raise ValueError("azimuth_deg, elevation_deg, roll_deg and distance_factors need at least one value each")
         if min(self.distance_factors) <= 0:
             raise ValueError(f"distance_factors must be positive, got {self.distance_factors}")
-        if self.aim_rounds < 1 or self.keep < 1 or self.pose_keep < 1:
-            raise ValueError("aim_rounds, keep and pose_keep must be at least 1")
+        if self.aim_rounds < 1 or self.keep < 1 or self.pose_keep < 1 or self.prepass_keep < self.keep:
+            raise ValueError("aim_rounds, keep and pose_keep must be at least 1, and prepass_keep at least keep")
+        if self.prepass_frames is not None and self.prepass_frames < 3:
+            raise ValueError(f"prepass_frames must be at least 3 (the aim needs 3 frames), got {self.prepass_frames}")
 
 
 def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -189,6 +197,31 @@ class _Scorer:
         return 1.0 - inter / max(union, 1e-6)
 
 
+def _prepass_scorer(
+    posed: Sequence[PosedRobot],
+    regions: Sequence[np.ndarray],
+    start: CameraCalibration,
+    config: ViewSearchConfig,
+    static_fraction: float | None,
+) -> _Scorer | None:
+    """A scorer on ``config.prepass_frames`` of the frames (evenly spaced, per episode in proportion), or
+    None where the pre-pass is off or would not use fewer frames."""
+    total = sum(len(r) for r in regions)
+    if config.prepass_frames is None or config.prepass_frames >= total:
+        return None
+    picked = [
+        np.unique(np.linspace(0, len(r) - 1, max(1, round(config.prepass_frames * len(r) / total))).round().astype(int))
+        for r in regions
+    ]
+    return _Scorer(
+        [p.subset(i) for p, i in zip(posed, picked, strict=True)],
+        [r[i] for r, i in zip(regions, picked, strict=True)],
+        start,
+        config,
+        static_fraction,
+    )
+
+
 def view_search(
     posed: Sequence[PosedRobot],
     regions: Sequence[np.ndarray],
@@ -215,7 +248,7 @@ def view_search(
     up, horizontal = -R_cw0[1], R_cw0[0]
     workspace = scorer.centre
 
-    def candidate(view: np.ndarray) -> tuple[float, CameraCalibration | None]:
+    def candidate(view: np.ndarray, scorer: _Scorer = scorer) -> tuple[float, CameraCalibration | None]:
         """Score and camera of ``view`` = (azimuth, elevation, roll) degrees and the log distance factor."""
         azimuth, elevation, roll = np.radians(view[:3])
         rig = rotation_matrix(np.array([0.0, 0.0, azimuth])) @ rotation_matrix(horizontal * elevation)
@@ -242,7 +275,10 @@ def view_search(
         for a in config.azimuth_deg for e in config.elevation_deg for r in config.roll_deg
         for d in config.distance_factors
     ]  # fmt: skip
-    scored = sorted(((candidate(g)[0], i) for i, g in enumerate(grid)), key=lambda s: s[0])
+    quick = _prepass_scorer(posed, regions, start, config, static_fraction)
+    scored = sorted(((candidate(g, quick or scorer)[0], i) for i, g in enumerate(grid)), key=lambda s: s[0])
+    if quick is not None:
+        scored = sorted(((candidate(grid[i])[0], i) for _, i in scored[: config.prepass_keep]), key=lambda s: s[0])
     refined: list[tuple[float, CameraCalibration]] = []
     for value, index in scored[: config.keep]:
         if value >= 1.0:
