@@ -74,10 +74,12 @@ class RegistrationConfig:
             the quality figures; None = for robots with a distinctive colour only
             (:data:`REFINE_ROBOTS`: the black WidowX; the white-and-black Panda on white tables is not).
         refine_band_fraction: Half width of that refinement's band around the twin (diagonal fraction).
-        orbit_coordinates: The local fit's Nelder-Mead moves the camera in orbit coordinates about the
-            workspace centre (:func:`~rebot_lerobot.calibrate.pnp.orbit_basis`: pan, orbit, distance,
-            dolly zoom) rather than in the plain rotation / centre / focal parameters, whose valleys
-            (a sideways move against a pan, a zoom against a move closer) it walks slowly.
+        orbit_coordinates: At the finest level (and the sub-frame and focal-scan polish) the local
+            fit's Nelder-Mead moves the camera in orbit coordinates about the workspace centre
+            (:func:`~rebot_lerobot.calibrate.pnp.orbit_basis`: pan, orbit, distance, dolly zoom) rather
+            than in the plain rotation / centre / focal parameters, whose valleys (a sideways move
+            against a pan, a zoom against a move closer) it walks slowly. The coarser levels keep the
+            plain parameters (from a far start they need the plain centre moves).
         static_fraction: Pixels the twin covers in at least this fraction of the frames are left out
             of the silhouette loss and of the observable IoU: the real region is moving foreground, which
             cannot see robot parts that never move (a DROID camera's view of the Panda's base and

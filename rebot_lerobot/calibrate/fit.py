@@ -30,8 +30,8 @@ Pipeline for one camera of one or several episodes (several = one scene, one sha
    silhouette and the real region over up to ``loss_frames`` frames (leaving out pixels the twin covers
    in almost every frame: the moving-foreground region cannot see robot parts that never move),
    coarse to fine (80, 160, 320 px long side), pose + focal (+ pixel aspect after a global search; the
-   focal is held where the cameras' intrinsics are known: DROID's ZED 2), Nelder-Mead moving the camera
-   in orbit coordinates about the workspace centre (``orbit_coordinates``). After the coarse level the loss
+   focal is held where the cameras' intrinsics are known: DROID's ZED 2), at the finest level in orbit
+   coordinates about the workspace centre (``orbit_coordinates``). After the coarse level the loss
    is evaluated for each video-to-state offset in ``time_offsets`` (frames; states interpolated in
    joint space), the best ``offset_candidates`` get a short coarse fit each, and the finer levels run
    at the best of those; ``subframe_step`` either side is tried last. Where the focal is fitted, a
@@ -420,12 +420,20 @@ def _register(
 
         # Coarse silhouette level at offset 0, then the time offset, then the finer levels at that offset.
         shift = 0.0
+        # Orbit coordinates at the finest level only: there the camera is close and the valley is what
+        # is left; from a far start the coarse levels need the plain centre moves (Bridge episode 3 from
+        # the moved preset ended at IoU 0.463 with them at every level, 0.829 with them at the finest only).
         orbit = centre if config.orbit_coordinates else None
         for level, evals in enumerate(config.evals):
             regions = refresh(x, shift, refine=level == len(config.evals) - 1)
             loss = level_loss(level, shift, regions)
             x, value = refine_camera(
-                loss, x, free, simplex_steps(model, centre, free, 1.0 / (1 + level)), evals, target=orbit
+                loss,
+                x,
+                free,
+                simplex_steps(model, centre, free, 1.0 / (1 + level)),
+                evals,
+                target=orbit if level == len(config.evals) - 1 else None,
             )
             say(f"level {config.levels[level]}px, offset {shift:+.2f}: IoU {1 - value:.3f}")
             if level == 0 and config.time_offsets:
@@ -443,7 +451,6 @@ def _register(
                             free,
                             simplex_steps(model, centre, free),
                             evals // 2,
-                            target=orbit,
                         )[1]
                         for o in ranked
                     }

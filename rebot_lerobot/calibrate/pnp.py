@@ -9,6 +9,8 @@ near zero with comparable step sizes):
 * ``x[7]``: log of the pixel aspect factor (``fy = fy0 e^(x6 + x7)``).
 
 The principal point stays the base calibration's (the image centre unless the data says otherwise).
+Two derived motions: :func:`dolly_zoom` (focal and distance together, the workspace kept in place) and
+:func:`orbit_basis` (the local fit's coordinates: pan, orbit about the workspace, distance, dolly zoom).
 """
 
 from __future__ import annotations
