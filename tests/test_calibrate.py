@@ -268,7 +268,7 @@ def test_a_start_that_ends_unconfident_falls_back_to_the_other(
     # ends not confident; the preset's start must then be fitted too and its confident result kept.
     episode: Episode = synthetic["episode"]
     truth: CameraCalibration = synthetic["truth"]
-    wrong = perturbed_camera(truth, 0.30, 30.0, np.random.default_rng(7))
+    wrong = perturbed_camera(truth, 0.40, 90.0, np.random.default_rng(7))  # the robot barely in view
 
     def misleading_search(posed: object, regions: object, start: CameraCalibration, *rest: object) -> ViewSearchResult:
         return ViewSearchResult(start=start, start_loss=0.5, candidates=[(0.1, wrong)], replaced_start=True)

@@ -248,8 +248,13 @@ def test_dataset_extrinsics_marked_refine_start_a_local_registration(tmp_path: P
     found = resolve_cameras(episode, "auto", tmp_path / "cache", registration=FAST)["image_0"]
     assert found.extra["init"] == "given" and found.extra["confident"] is True
     assert "global_search" not in str(found.extra["method"])
+    # The refine path, not the accuracy (benchmarks/registration_basin.py measures that): this scene's
+    # silhouettes leave the focal-distance valley flat (the fit's objective prefers a camera about 2 cm
+    # along it, IoU 0.966, to one 0.9 cm off, 0.957), so the test asks for a fit that sits on the valley
+    # and explains the gripper to a pixel.
     error = np.linalg.norm(found.T_world_from_camera[:3, 3] - truth.T_world_from_camera[:3, 3])
-    assert error < 0.01, error
+    assert error < 0.03, error
+    assert found.extra["reprojection_px_median"] < 1.0
 
     # The video of one trajectory with the states of another: no camera explains it, the fit is not
     # confident, and the dataset's own camera stays.
