@@ -480,7 +480,9 @@ def _register(
             # second-finest level; a camera it finds is polished at the finest and kept only if better there.
             last = len(config.levels) - 1
             scan_loss = level_loss(max(0, last - 1), shift, regions)
-            scanned, _, scores = focal_scan(scan_loss, x, centre, config.focal_factors, config.focal_scan_evals)
+            scanned, _, scores = focal_scan(
+                scan_loss, x, centre, config.focal_factors, config.focal_scan_evals, orbit=config.orbit_coordinates
+            )
             say("focal scan: " + ", ".join(f"x{f:.2f}:{1 - v:.3f}" for f, v in scores.items()))
             if scanned is not x:
                 final_loss = level_loss(last, shift, regions)

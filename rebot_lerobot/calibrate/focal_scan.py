@@ -25,6 +25,7 @@ def focal_scan(
     target: np.ndarray,
     factors: Sequence[float],
     evals: int,
+    orbit: bool = True,
 ) -> tuple[np.ndarray, float, dict[float, float]]:
     """The best camera along the dolly-zoom valley through ``x``.
 
@@ -34,6 +35,8 @@ def focal_scan(
         target: The workspace centre (3,), metres.
         factors: Focal factors tried (1.0 is ``x`` itself, refitted like the others).
         evals: Nelder-Mead evaluations of the pose refit per factor.
+        orbit: Refit the pose in orbit coordinates about ``target``
+            (:func:`~rebot_lerobot.calibrate.pnp.orbit_basis`), else in the plain parameters.
 
     Returns:
         The best parameters (``x`` itself, the same object, when no factor beats it), their loss, and
@@ -44,7 +47,7 @@ def focal_scan(
     for factor in factors:
         start = dolly_zoom(loss.model, x, target, float(factor))
         fitted, value = refine_camera(
-            loss, start, POSE, simplex_steps(loss.model, target, POSE, 0.3), evals, target=target
+            loss, start, POSE, simplex_steps(loss.model, target, POSE, 0.3), evals, target=target if orbit else None
         )
         scores[float(factor)] = value
         if value < best_value:
