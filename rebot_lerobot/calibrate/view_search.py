@@ -10,8 +10,8 @@ is seen from and the roll about the line of sight: a grid of azimuth (about the 
 elevation (about the start camera's horizontal axis) of the camera centre about the workspace centre,
 its distance to it, and roll, each scored by the soft IoU of Gaussian-blurred silhouettes against the
 blurred real region (the whole grid on a few frames first, its best on all); the best few are
-refined by Nelder-Mead in those four numbers, then in the full
-pose with the plain silhouette loss. (The distance is searched, not read from the region's size: where
+refined by Nelder-Mead in those four numbers, then in the full pose with the plain silhouette loss.
+(The distance is searched, not read from the region's size: where
 the image border cuts the arm, as in the Bridge view, a camera moved back sees more of the arm and the
 twin's spread grows, not shrinks.) The start itself is refined too and competes. The focal length
 stays the start's: silhouettes barely tell distance from focal length (the basin benchmark's
