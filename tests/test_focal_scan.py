@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rebot_lerobot.calibrate.evidence import Twin, evenly_spaced
+from rebot_lerobot.calibrate.evidence import Twin
 from rebot_lerobot.calibrate.focal_scan import focal_scan
+from rebot_lerobot.calibrate.framewise import evenly_spaced
 from rebot_lerobot.calibrate.loss import SilhouetteLoss
 from rebot_lerobot.calibrate.pnp import NUM_PARAMS, CameraModel, dolly_zoom
 from rebot_lerobot.camera import pose_error

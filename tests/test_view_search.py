@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from rebot_lerobot.calibrate import RegionConfig
-from rebot_lerobot.calibrate.evidence import Twin, evenly_spaced
+from rebot_lerobot.calibrate.evidence import Twin
+from rebot_lerobot.calibrate.framewise import evenly_spaced
 from rebot_lerobot.calibrate.track import segment_robot_region
 from rebot_lerobot.calibrate.view_search import ViewSearchConfig, view_search
 from rebot_lerobot.camera import perturbed_camera, pose_error

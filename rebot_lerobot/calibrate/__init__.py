@@ -23,8 +23,9 @@ Modules, the run-level ones first, then in the order a registration uses them:
 
 from rebot_lerobot.calibrate.cache import RegistrationCache
 from rebot_lerobot.calibrate.config import DEFAULT_PRESETS, Registration, RegistrationConfig
-from rebot_lerobot.calibrate.evidence import evenly_spaced, interpolate_rows
+from rebot_lerobot.calibrate.evidence import interpolate_rows
 from rebot_lerobot.calibrate.fit import evaluate, register
+from rebot_lerobot.calibrate.framewise import evenly_spaced
 from rebot_lerobot.calibrate.pnp import CameraModel, PointFit, fit_camera_to_tip, nelder_mead
 from rebot_lerobot.calibrate.search import global_search, resolve_init
 from rebot_lerobot.calibrate.silhouette import PosedRobot, RobotSilhouette, rasterize, render_robot, render_robot_masks

@@ -4,7 +4,7 @@
 :class:`EpisodeData` one episode's frames, real region and joints. The region is recomputed with the
 current twin (:func:`update_region`) and the gripper tracked with the current camera as prior
 (:func:`track_twin_gripper`). :func:`interpolate_rows` poses the twin at fractional video times (the
-time offset) and :func:`evenly_spaced` picks frame subsets.
+time offset).
 """
 
 from __future__ import annotations
@@ -99,13 +99,6 @@ class Twin:
 
     def close(self) -> None:
         self.scene.close()
-
-
-def evenly_spaced(items: np.ndarray, count: int) -> np.ndarray:
-    """At most ``count`` of ``items`` (1-D), evenly spread, the first and the last included, in order."""
-    if len(items) <= count:
-        return items
-    return items[np.unique(np.linspace(0, len(items) - 1, count).round().astype(int))]
 
 
 def track_twin_gripper(

@@ -68,13 +68,13 @@ from rebot_lerobot.calibrate.evidence import (
     EpisodeData,
     Twin,
     episode_data,
-    evenly_spaced,
     posed_at,
     stack_tracks,
     track_twin_gripper,
     update_region,
 )
 from rebot_lerobot.calibrate.focal_scan import focal_scan
+from rebot_lerobot.calibrate.framewise import evenly_spaced
 from rebot_lerobot.calibrate.loss import SilhouetteLoss, refine_camera, simplex_steps
 from rebot_lerobot.calibrate.pnp import ALL, NUM_PARAMS, POSE, POSE_FOCAL, CameraModel, PointFit, fit_camera_to_tip
 from rebot_lerobot.calibrate.quality import measure_quality
@@ -89,19 +89,19 @@ from rebot_lerobot.timing import stage
 
 @dataclasses.dataclass
 class _Start:
-    """A camera the local fit can start from, with the evidence (real regions) it was judged by."""
+    """A camera the local fit can start from, with the real regions it was judged by: each refresh
+    segments the episode's region anew, shaped by the current twin, and replaces ``d.region_raw`` /
+    ``d.region`` (never writes into them), so holding the arrays is enough to come back to them."""
 
     label: str
     model: CameraModel
     x: np.ndarray
     used_pnp: bool
-    regions: list[np.ndarray]
     region_state: list[tuple[np.ndarray, np.ndarray]]
 
-
-def _region_state(data: list[EpisodeData]) -> list[tuple[np.ndarray, np.ndarray]]:
-    # refresh() rewrites each episode's region in place (segmentation shaped by the current twin).
-    return [(d.region_raw.copy(), d.region.copy()) for d in data]
+    @classmethod
+    def now(cls, label: str, model: CameraModel, x: np.ndarray, used_pnp: bool, data: list[EpisodeData]) -> _Start:
+        return cls(label, model, x, used_pnp, [(d.region_raw, d.region) for d in data])
 
 
 def default_static_camera(episode: Episode) -> str | None:
@@ -381,12 +381,12 @@ def _register(
         best = 1 - found.candidates[0][0] if found.candidates else float("nan")
         say(f"view search: best candidate IoU {best:.3f}, refined start {1 - found.start_loss:.3f}")
     x, start_trusted, start_pnp = track_and_pnp(x)
-    starts = [_Start("start", model, x, start_pnp, regions, _region_state(data))]
+    starts = [_Start.now("start", model, x, start_pnp, data)]
     if found is not None and found.candidates:
         model = CameraModel(found.candidates[0][1])
         regions = refresh(np.zeros(NUM_PARAMS), 0.0)
         x_found, found_trusted, found_pnp = track_and_pnp(np.zeros(NUM_PARAMS))
-        searched_start = _Start("view_search", model, x_found, found_pnp, regions, _region_state(data))
+        searched_start = _Start.now("view_search", model, x_found, found_pnp, data)
         # Where both tracks or neither are trusted, the start keeps the benefit of the doubt.
         use_search = found_trusted if found_trusted != start_trusted else found.replaced_start
         say(f"tracks trusted: start {start_trusted}, search {found_trusted}; continuing from the "
@@ -406,9 +406,9 @@ def _register(
     def local_fit(start: _Start) -> Registration:
         """Silhouette levels, time offset, sub-frame offset and focal scan from ``start``, then quality."""
         nonlocal model
-        model, x, regions = start.model, start.x, start.regions
+        model, x = start.model, start.x
         for d, (region_raw, region) in zip(data, start.region_state, strict=True):
-            d.region_raw, d.region = region_raw.copy(), region.copy()
+            d.region_raw, d.region = region_raw, region
         method = list(base_method)
         if start.label == "view_search":
             method.insert(-1, "view_search")
@@ -425,7 +425,8 @@ def _register(
         # the moved preset ended at IoU 0.463 with them at every level, 0.829 with them at the finest only).
         orbit = centre if config.orbit_coordinates else None
         for level, evals in enumerate(config.evals):
-            regions = refresh(x, shift, refine=level == len(config.evals) - 1)
+            finest = level == len(config.evals) - 1
+            regions = refresh(x, shift, refine=finest)
             loss = level_loss(level, shift, regions)
             x, value = refine_camera(
                 loss,
@@ -433,7 +434,7 @@ def _register(
                 free,
                 simplex_steps(model, centre, free, 1.0 / (1 + level)),
                 evals,
-                target=orbit if level == len(config.evals) - 1 else None,
+                target=orbit if finest else None,
             )
             say(f"level {config.levels[level]}px, offset {shift:+.2f}: IoU {1 - value:.3f}")
             if level == 0 and config.time_offsets:
@@ -446,11 +447,7 @@ def _register(
                 if len(ranked) > 1:
                     fitted = {
                         o: refine_camera(
-                            level_loss(0, o, regions),
-                            x,
-                            free,
-                            simplex_steps(model, centre, free),
-                            evals // 2,
+                            level_loss(0, o, regions), x, free, simplex_steps(model, centre, free), evals // 2
                         )[1]
                         for o in ranked
                     }

@@ -1,4 +1,4 @@
-"""Per-frame helpers of the evidence: a dilation computed only where a mask is, work on two threads."""
+"""Per-frame helpers of the evidence: frame subsets, a dilation computed only where a mask is, work on two threads."""
 
 from __future__ import annotations
 
@@ -8,6 +8,13 @@ from concurrent.futures import ThreadPoolExecutor
 
 import cv2
 import numpy as np
+
+
+def evenly_spaced(items: np.ndarray, count: int) -> np.ndarray:
+    """At most ``count`` of ``items`` (1-D), evenly spread, the first and the last included, in order."""
+    if len(items) <= count:
+        return items
+    return items[np.unique(np.linspace(0, len(items) - 1, count).round().astype(int))]
 
 
 def dilate_sparse(mask: np.ndarray, kernel: np.ndarray) -> np.ndarray:

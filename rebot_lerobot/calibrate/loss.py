@@ -166,24 +166,20 @@ def refine_camera(
     for attempt in range(restarts + 1):
         if budget <= 2 * free.sum() + 2:
             break
-        basis = orbit_basis(loss.model, x_best, target)[:, free] if target is not None else None
+        # Nelder-Mead moves theta, the step along each direction; plain = the free parameters' axes.
+        directions = (orbit_basis(loss.model, x_best, target) if target is not None else np.eye(len(x_best)))[:, free]
 
-        def to_x(theta: np.ndarray, base: np.ndarray = x_best, basis: np.ndarray | None = basis) -> np.ndarray:
-            if basis is None:
-                x = base.copy()
-                x[free] = theta
-                return x
-            return base + basis @ theta
+        def objective(theta: np.ndarray, base: np.ndarray = x_best, directions: np.ndarray = directions) -> float:
+            return loss(base + directions @ theta)
 
-        start = np.zeros(int(free.sum())) if basis is not None else x_best[free]
         theta, value, used = nelder_mead(
-            lambda t, to_x=to_x: loss(to_x(t)),
-            start,
+            objective,
+            np.zeros(int(free.sum())),
             steps * (0.5**attempt),
             max_evals=max(budget // (restarts + 1 - attempt), 20),
         )
         budget -= used
         if value < f_best:
-            x_best = to_x(theta)
+            x_best = x_best + directions @ theta
             f_best = value
     return x_best, f_best

@@ -108,7 +108,6 @@ def orbit_basis(model: CameraModel, x: np.ndarray, target: np.ndarray, delta: fl
     calibration = model.calibration(x)
     R_wc, centre = calibration.T_world_from_camera[:3, :3], calibration.T_world_from_camera[:3, 3]
     K = calibration.K
-    depth = float((np.asarray(target) - centre) @ R_wc[:, 2])
     distance = float(np.linalg.norm(np.asarray(target) - centre))
 
     def params(R: np.ndarray, c: np.ndarray, K_new: np.ndarray) -> np.ndarray:
@@ -121,8 +120,6 @@ def orbit_basis(model: CameraModel, x: np.ndarray, target: np.ndarray, delta: fl
         return params(turn @ R_wc, target + turn @ (centre - target), K)
 
     x_here = params(R_wc, centre, K)
-    zoom = K.copy()
-    zoom[:2, :2] *= np.exp(delta)
     aspect = K.copy()
     aspect[1, 1] *= np.exp(delta)
     moved = [
@@ -132,7 +129,7 @@ def orbit_basis(model: CameraModel, x: np.ndarray, target: np.ndarray, delta: fl
         orbit(-R_wc[:, 1]),  # about the camera's y axis: the camera goes along +x
         orbit(R_wc[:, 0]),  # about its x axis: the camera goes along +y
         params(R_wc, centre + R_wc[:, 2] * delta, K),
-        params(R_wc, centre - R_wc[:, 2] * depth * (np.exp(delta) - 1.0), zoom),
+        dolly_zoom(model, x_here, target, float(np.exp(delta))),
         params(R_wc, centre, aspect),
     ]
     return np.stack([(m - x_here) / delta for m in moved], axis=1)

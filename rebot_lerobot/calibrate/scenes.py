@@ -18,8 +18,8 @@ import numpy as np
 
 from rebot_lerobot.calibrate.cameras import registration_inits
 from rebot_lerobot.calibrate.config import RegistrationConfig
-from rebot_lerobot.calibrate.evidence import evenly_spaced
 from rebot_lerobot.calibrate.fit import register
+from rebot_lerobot.calibrate.framewise import evenly_spaced
 from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.errors import RebotError
 from rebot_lerobot.executor import Executor, LocalExecutor

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from rebot_lerobot.calibrate.framewise import evenly_spaced
 from rebot_lerobot.calibrate.loss import SilhouetteLoss, level_size, refine_camera, simplex_steps
 from rebot_lerobot.calibrate.pnp import NUM_PARAMS, POSE, CameraModel, nelder_mead, rotation_matrix
 from rebot_lerobot.calibrate.silhouette import PosedRobot, rasterize
@@ -210,10 +211,7 @@ def _prepass_scorer(
     total = sum(len(r) for r in regions)
     if config.prepass_frames is None or config.prepass_frames >= total:
         return None
-    picked = [
-        np.unique(np.linspace(0, len(r) - 1, max(1, round(config.prepass_frames * len(r) / total))).round().astype(int))
-        for r in regions
-    ]
+    picked = [evenly_spaced(np.arange(len(r)), max(1, round(config.prepass_frames * len(r) / total))) for r in regions]
     return _Scorer(
         [p.subset(i) for p, i in zip(posed, picked, strict=True)],
         [r[i] for r, i in zip(regions, picked, strict=True)],
