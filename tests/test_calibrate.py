@@ -146,11 +146,12 @@ def test_windowed_rasteriser_and_sparse_dilation_are_exact(synthetic: dict[str, 
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (39, 39))
     for x in (np.zeros(8), np.array([0.05, -0.1, 0.02, 0.08, 0.0, -0.05, 0.1, 0.0])):
         K, T = model.matrices(x)
-        window, (x0, y0, x1, y1) = rasterize_window(posed, K, T, WIDTH, HEIGHT, value=255, align=2)
+        window, (x0, y0, x1, y1) = rasterize_window(posed, K, T, WIDTH, HEIGHT)
         full = rasterize(posed, K, T, WIDTH, HEIGHT)
-        assert x0 % 2 == y0 % 2 == 0 and full.any()
-        assert np.array_equal(full[:, y0:y1, x0:x1], window == 255)
-        assert full.sum() == (window == 255).sum()  # nothing outside the window
+        assert full.any()
+        assert np.array_equal(full[:, y0:y1, x0:x1], window == 1)
+        assert full.sum() == window.sum()  # nothing outside the window
+        assert 0 <= x0 < x1 <= WIDTH and 0 <= y0 < y1 <= HEIGHT
         for mask in full:
             assert np.array_equal(dilate_sparse(mask, kernel), cv2.dilate(mask.astype(np.uint8), kernel) > 0)
 

@@ -6,7 +6,8 @@ import cv2
 import numpy as np
 
 from rebot_lerobot.calibrate.pnp import CameraModel, nelder_mead, orbit_basis
-from rebot_lerobot.calibrate.silhouette import PosedRobot, rasterize_window
+from rebot_lerobot.calibrate.raster import project_pieces, soft_iou_sums
+from rebot_lerobot.calibrate.silhouette import MIN_DEPTH_M, PosedRobot
 
 
 def level_size(width: int, height: int, long_side: int) -> tuple[int, int]:
@@ -40,7 +41,7 @@ class SilhouetteLoss:
             )
             for r in regions
         ]
-        self.boxes = [_box(target) for target in self.targets]
+        self.target_sums = [target.sum(axis=0) for target in self.targets]
 
     def rebased(self, model: CameraModel) -> SilhouetteLoss:
         """The same loss (same frames, size and targets) around another base camera of the same size."""
@@ -49,75 +50,28 @@ class SilhouetteLoss:
         other.model = model
         return other
 
-    def coverage(self, x: np.ndarray) -> list[tuple[np.ndarray, tuple[int, int, int, int]]]:
-        """Per episode, the soft twin masks ``(F, y1 - y0, x1 - x0)`` float inside a window ``(x0, y0, x1, y1)``
-        of the level's image that holds every twin pixel and the episode's targets (zero outside it)."""
+    def _projected(self, x: np.ndarray, posed: PosedRobot) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Supersampled pixel columns, rows ``(F, P)`` and pieces to draw ``(F, K)`` for camera ``x``."""
         K, T = self.model.matrices(x)
         ss = self.ss
         K_level = np.diag([ss, ss, 1.0]) @ self.scale @ K
         K_level[0, 2] += (ss - 1) / 2  # supersampled pixel centres
         K_level[1, 2] += (ss - 1) / 2
-        out = []
-        for posed, box in zip(self.posed, self.boxes, strict=True):
-            include = None if box is None else tuple(ss * b for b in box)
-            hard, window = rasterize_window(
-                posed,
-                K_level,
-                T,
-                self.width * ss,
-                self.height * ss,
-                value=255 if ss > 1 else 1,
-                include=include,
-                align=ss,
-            )
-            window = tuple(b // ss for b in window)
-            if ss == 1:
-                out.append((hard.astype(np.float32), window))
-                continue
-            count, rows, cols = hard.shape
-            if hard.size == 0:
-                out.append((np.zeros((count, rows // ss, cols // ss), dtype=np.float32), window))
-                continue
-            # Area downsampling of the supersampled raster: fractional coverage per pixel. The frames are
-            # stacked into one tall image (ss x ss blocks never straddle two frames): one call.
-            size = (cols // ss, count * rows // ss)
-            small = cv2.resize(hard.reshape(count * rows, cols), size, interpolation=cv2.INTER_AREA)
-            out.append((small.reshape(count, rows // ss, cols // ss).astype(np.float32) * (1.0 / 255.0), window))
-        return out
-
-    def masks(self, x: np.ndarray) -> list[np.ndarray]:
-        """Soft twin masks ``(F, h, w)`` float per episode."""
-        out = []
-        for soft, (x0, y0, x1, y1) in self.coverage(x):
-            full = np.zeros((len(soft), self.height, self.width), dtype=np.float32)
-            full[:, y0:y1, x0:x1] = soft
-            out.append(full)
-        return out
+        wanted = np.ones(len(posed.piece_slices), dtype=bool)
+        u, v, draw, _ = project_pieces(
+            posed.points, posed.piece_slices, K_level, T, self.width * ss, self.height * ss, wanted, MIN_DEPTH_M
+        )
+        return u, v, draw
 
     def __call__(self, x: np.ndarray) -> float:
         inter = union = 0.0
-        shape = (self.height, self.width)
-        for (mask, (x0, y0, x1, y1)), target in zip(self.coverage(x), self.targets, strict=True):
-            # Summed over frames first: the (h, w) sums are cheap to mask on this hot path. Only the window
-            # is computed (twin and target are zero outside it); the sums are laid into full-size images
-            # so that they add up in the same order, to the same value, as over the whole image.
-            target = target[:, y0:y1, x0:x1]
-            both, either, moving = np.zeros(shape, np.float32), np.zeros(shape, np.float32), np.ones(shape, bool)
-            both[y0:y1, x0:x1] = np.minimum(mask, target).sum(axis=0)
-            either[y0:y1, x0:x1] = np.maximum(mask, target).sum(axis=0)
-            moving[y0:y1, x0:x1] = twin_moves(mask, self.static_fraction)
-            inter += float(both[moving].sum())
-            union += float(either[moving].sum())
+        static = -1.0 if self.static_fraction is None else float(self.static_fraction)
+        for posed, target, target_sum in zip(self.posed, self.targets, self.target_sums, strict=True):
+            u, v, draw = self._projected(x, posed)
+            both, either = soft_iou_sums(u, v, draw, posed.piece_slices, self.ss, target, target_sum, static)
+            inter += both
+            union += either
         return 1.0 - inter / max(union, 1.0)
-
-
-def _box(stack: np.ndarray) -> tuple[int, int, int, int] | None:
-    """Bounding box ``(x0, y0, x1, y1)`` of the nonzero pixels of ``(F, h, w)`` images, or None."""
-    seen = (stack != 0).any(axis=0)
-    rows, cols = np.flatnonzero(seen.any(axis=1)), np.flatnonzero(seen.any(axis=0))
-    if not len(rows):
-        return None
-    return int(cols[0]), int(rows[0]), int(cols[-1]) + 1, int(rows[-1]) + 1
 
 
 def twin_moves(masks: np.ndarray, static_fraction: float | None) -> np.ndarray:

@@ -5,8 +5,8 @@ per candidate would cost a model compile each. Instead the robot's visual meshes
 compiled model once, split into connected pieces, and each piece is reduced to the points that can be
 extreme in some direction (an approximation of its 3D convex hull's vertices). Posing the robot is
 forward kinematics on a private ``MjData``; a silhouette is then, per piece, the 2D convex hull of its
-projected points filled with ``cv2.fillConvexPoly``: about a millisecond per frame at 160x120, within
-a few percent IoU of MuJoCo's own segmentation render (tests/test_calibrate.py measures it).
+projected points, filled (:mod:`rebot_lerobot.calibrate.raster`, compiled): a few microseconds per piece,
+within a few percent IoU of MuJoCo's own segmentation render (tests/test_calibrate.py measures it).
 
 The final quality figures are not computed with this approximation but with the scene's renderer
 (:func:`render_robot_masks`).
@@ -16,10 +16,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import mujoco
 import numpy as np
 
+from rebot_lerobot.calibrate.raster import fill_pieces, project_pieces
 from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.twin.scene import ROBOT_PREFIX, Scene, SceneConfig
 
@@ -360,15 +360,12 @@ def rasterize_window(
     height: int,
     frames: np.ndarray | None = None,
     pieces: np.ndarray | None = None,
-    value: int = 1,
-    include: tuple[int, int, int, int] | None = None,
-    align: int = 1,
 ) -> tuple[np.ndarray, tuple[int, int, int, int]]:
     """:func:`rasterize`'s silhouettes inside the smallest window of the image that holds all of them.
 
-    The image outside the window is empty; inside it the pixels are exactly :func:`rasterize`'s. The
-    points of every frame are projected at once, and pieces behind the camera or outside the image
-    cost nothing; each drawn piece is the convex hull of its projected points, filled.
+    The image outside the window is empty; inside it the pixels are exactly :func:`rasterize`'s.
+    Pieces behind the camera or outside the image cost nothing; each drawn piece is the convex hull of
+    its projected points, filled (:mod:`rebot_lerobot.calibrate.raster`).
 
     Args:
         posed: The posed robot.
@@ -378,53 +375,22 @@ def rasterize_window(
         height: Image height, pixels.
         frames: Frames of ``posed`` to draw (default all).
         pieces: ``(K,)`` bool, which pieces to draw (default all).
-        value: Value of silhouette pixels (uint8).
-        include: A box ``(x0, y0, x1, y1)`` the window must also hold.
-        align: The window's corners are multiples of this (within the image, whose size should be too).
 
     Returns:
-        ``(F, y1 - y0, x1 - x0)`` uint8 masks and the window ``(x0, y0, x1, y1)``, pixels.
+        ``(F, y1 - y0, x1 - x0)`` uint8 masks (0 / 1) and the window ``(x0, y0, x1, y1)``, pixels.
     """
     points = posed.points if frames is None else posed.points[np.asarray(frames)]
-    count = len(points)
-    starts = posed.piece_slices[:, 0]
-    u, v, z = _project(points, K, T_camera_from_world)
-    # Per piece and frame at once: nearest depth and bounding box.
-    near = np.minimum.reduceat(z, starts, axis=1)
-    u_min, u_max = np.minimum.reduceat(u, starts, axis=1), np.maximum.reduceat(u, starts, axis=1)
-    v_min, v_max = np.minimum.reduceat(v, starts, axis=1), np.maximum.reduceat(v, starts, axis=1)
-    draw = (near >= MIN_DEPTH_M) & (u_max >= 0) & (u_min < width) & (v_max >= 0) & (v_min < height)
-    if pieces is not None:
-        draw &= np.asarray(pieces, dtype=bool)
-    box = [width, height, 0, 0]
+    wanted = np.ones(len(posed.piece_slices), dtype=bool) if pieces is None else np.asarray(pieces, dtype=bool)
+    u, v, draw, bounds = project_pieces(
+        np.ascontiguousarray(points, dtype=np.float64), posed.piece_slices, K, T_camera_from_world, width, height,
+        wanted, MIN_DEPTH_M,
+    )  # fmt: skip
+    x0, y0, x1, y1 = 0, 0, 0, 0
     if draw.any():
-        # Filled pixels lie within a pixel of their vertices' bounding box (2 px kept for safety).
-        box = [
-            max(0, int(np.floor(u_min[draw].min())) - 2),
-            max(0, int(np.floor(v_min[draw].min())) - 2),
-            min(width, int(np.ceil(u_max[draw].max())) + 3),
-            min(height, int(np.ceil(v_max[draw].max())) + 3),
-        ]
-    if include is not None:
-        box = [min(box[0], include[0]), min(box[1], include[1]), max(box[2], include[2]), max(box[3], include[3])]
-    if box[2] <= box[0] or box[3] <= box[1]:
-        box = [0, 0, 0, 0]
-    x0, y0 = box[0] - box[0] % align, box[1] - box[1] % align
-    x1, y1 = min(width, -(-box[2] // align) * align), min(height, -(-box[3] // align) * align)
-    masks = np.zeros((count, y1 - y0, x1 - x0), dtype=np.uint8)
-    shift = 3  # sub-pixel vertex positions: 1/8 px
-    # Clipping would change a hull's shape; only guard the fixed-point range. Moving the origin to the
-    # window's corner is an exact integer translation: the same pixels, clipped only at the image's edges.
-    uv = np.stack([u, v], axis=-1)
-    fixed = np.round(np.clip(uv, -1e5, 1e5, out=uv) * float(1 << shift)).astype(np.int32)
-    fixed -= np.array([x0 << shift, y0 << shift], dtype=np.int32)
-    slices = posed.piece_slices.tolist()
-    fill, hull, line = cv2.fillConvexPoly, cv2.convexHull, cv2.LINE_8
-    for i in np.flatnonzero(draw.any(axis=1)).tolist():
-        canvas, vertices = masks[i], fixed[i]
-        for k in np.flatnonzero(draw[i]).tolist():
-            start, stop = slices[k]
-            fill(canvas, hull(vertices[start:stop]), value, lineType=line, shift=shift)
+        x0, y0 = max(0, int(np.floor(bounds[0]))), max(0, int(np.floor(bounds[1])))
+        x1, y1 = min(width, int(np.ceil(bounds[2])) + 1), min(height, int(np.ceil(bounds[3])) + 1)
+    masks = np.zeros((len(points), y1 - y0, x1 - x0), dtype=np.uint8)
+    fill_pieces(u, v, draw, posed.piece_slices, masks, x0, y0, 1)
     return masks, (x0, y0, x1, y1)
 
 
