@@ -20,12 +20,15 @@ from rebot_lerobot.calibrate.framewise import dilate_sparse
 from rebot_lerobot.calibrate.pnp import CameraModel, tip_points
 from rebot_lerobot.calibrate.silhouette import PosedRobot, RobotSilhouette, rasterize
 from rebot_lerobot.calibrate.track import (
+    ROBOT_APPEARANCE,
     CalibrationError,
     GripperTrack,
     TrackerConfig,
     keep_components_near,
+    robot_coloured,
     segment_robot_region,
     track_gripper,
+    working_lab,
 )
 from rebot_lerobot.episode import Episode
 from rebot_lerobot.replay.controller import track_states
@@ -43,6 +46,8 @@ class EpisodeData:
     region: np.ndarray  # (T, H, W) bool: the components of region_raw near the twin
     qpos: np.ndarray  # (N, J) tracked arm joints for all N episode frames
     gripper: np.ndarray  # (N,)
+    lab: np.ndarray  # (T, h, w, 3) float32 working_lab of the video: every region refresh reuses it
+    coloured: np.ndarray | None  # (T, H, W) bool robot_coloured of every frame (None: no appearance gate)
 
 
 def read_video(episode: Episode, camera: str, max_frames: int) -> tuple[np.ndarray, np.ndarray]:
@@ -138,10 +143,14 @@ def episode_data(
     data = []
     for episode in episodes:
         frames, video = read_video(episode, camera, config.max_frames)
-        region = segment_robot_region(video, twin.robot_type, config.region)
+        lab = working_lab(video, config.region)
+        coloured = None
+        if config.region.use_appearance and twin.robot_type in ROBOT_APPEARANCE:
+            coloured = np.stack([robot_coloured(frame, twin.robot_type) for frame in video])
+        region = segment_robot_region(video, twin.robot_type, config.region, lab=lab, coloured=coloured)
         qpos = track_states(twin.scene, episode).qpos
         gripper = episode.gripper.astype(np.float64)
-        data.append(EpisodeData(episode.episode_id, frames, video, region, region, qpos, gripper))
+        data.append(EpisodeData(episode.episode_id, frames, video, region, region, qpos, gripper, lab, coloured))
         say(f"{episode.episode_id}: {len(frames)} frames, robot region {region.mean():.3f} of the image")
     return data
 
@@ -153,7 +162,9 @@ def update_region(d: EpisodeData, twin_masks: np.ndarray, robot_type: str, confi
     radius = max(1, round(config.exclude_fraction * diagonal))
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
     exclude = np.stack([dilate_sparse(m, kernel) for m in twin_masks])
-    d.region_raw = segment_robot_region(d.video, robot_type, config.region, exclude=exclude)
+    d.region_raw = segment_robot_region(
+        d.video, robot_type, config.region, exclude=exclude, lab=d.lab, coloured=d.coloured
+    )
     distance = config.near_fraction * diagonal
     d.region = np.stack([keep_components_near(r, m, distance) for r, m in zip(d.region_raw, twin_masks, strict=True)])
 

@@ -93,7 +93,24 @@ def _lab(frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return lab[..., 0] * (100.0 / 255.0), np.hypot(lab[..., 1] - 128.0, lab[..., 2] - 128.0)
 
 
-def moving_foreground(video: np.ndarray, config: RegionConfig, exclude: np.ndarray | None = None) -> np.ndarray:
+def working_lab(video: np.ndarray, config: RegionConfig) -> np.ndarray:
+    """``(T, h, w, 3)`` float32 CIE Lab of a video at the moving-foreground model's working resolution
+    (``work_long_side``), lightly blurred: the same for every background model of one video, so
+    registration computes it once (:class:`~rebot_lerobot.calibrate.evidence.EpisodeData`)."""
+    T, H, W = video.shape[:3]
+    scale = min(1.0, config.work_long_side / max(H, W))
+    w, h = max(8, round(W * scale)), max(8, round(H * scale))
+    lab = np.empty((T, h, w, 3), dtype=np.float32)
+    for t in range(T):
+        small = cv2.resize(video[t], (w, h), interpolation=cv2.INTER_AREA)
+        small = cv2.GaussianBlur(small, (3, 3), 0).astype(np.float32) / 255.0
+        lab[t] = cv2.cvtColor(small, cv2.COLOR_RGB2LAB)
+    return lab
+
+
+def moving_foreground(
+    video: np.ndarray, config: RegionConfig, exclude: np.ndarray | None = None, lab: np.ndarray | None = None
+) -> np.ndarray:
     """``(T, H, W)`` bool moving foreground of a static-camera video ``(T, H, W, 3)`` uint8.
 
     A per-pixel temporal median in CIE Lab, each frame's exposure matched to it (auto-exposure changes
@@ -106,15 +123,11 @@ def moving_foreground(video: np.ndarray, config: RegionConfig, exclude: np.ndarr
         exclude: Optional ``(T, H, W)`` bool samples to leave out of the background median (where the
             twin, generously dilated, says the robot may be): without it the median holds the robot
             wherever the robot stays for more than half of the frames.
+        lab: The video's :func:`working_lab` where already computed.
     """
     T, H, W = video.shape[:3]
-    scale = min(1.0, config.work_long_side / max(H, W))
-    w, h = max(8, round(W * scale)), max(8, round(H * scale))
-    lab = np.empty((T, h, w, 3), dtype=np.float32)
-    for t in range(T):
-        small = cv2.resize(video[t], (w, h), interpolation=cv2.INTER_AREA)
-        small = cv2.GaussianBlur(small, (3, 3), 0).astype(np.float32) / 255.0
-        lab[t] = cv2.cvtColor(small, cv2.COLOR_RGB2LAB)
+    lab = working_lab(video, config) if lab is None else lab
+    h, w = lab.shape[1:3]
     model = np.unique(np.linspace(0, T - 1, min(T, config.model_frames)).round().astype(int))
     background = np.median(lab[model], axis=0)
     if exclude is not None:
@@ -230,6 +243,8 @@ def segment_robot_region(
     config: RegionConfig | None = None,
     foreground: np.ndarray | None = None,
     exclude: np.ndarray | None = None,
+    lab: np.ndarray | None = None,
+    coloured: np.ndarray | None = None,
 ) -> np.ndarray:
     """The real robot region of every frame, from the video alone (see the module docstring).
 
@@ -239,6 +254,8 @@ def segment_robot_region(
         config: Parameters.
         foreground: Precomputed ``(T, H, W)`` bool moving foreground (else computed here).
         exclude: Samples left out of the background model (see :func:`moving_foreground`).
+        lab: The video's :func:`working_lab` where already computed.
+        coloured: ``(T, H, W)`` bool :func:`robot_coloured` of every frame where already computed.
 
     Returns:
         ``(T, H, W)`` bool, True = robot.
@@ -246,7 +263,7 @@ def segment_robot_region(
     config = config or RegionConfig()
     if video.ndim != 4 or video.shape[0] < 2:
         raise CalibrationError(f"need a video (T >= 2, H, W, 3), got shape {video.shape}")
-    fg = moving_foreground(video, config, exclude) if foreground is None else np.asarray(foreground, dtype=bool)
+    fg = moving_foreground(video, config, exclude, lab) if foreground is None else np.asarray(foreground, dtype=bool)
     if not config.use_appearance or robot_type not in ROBOT_APPEARANCE:
         return fg
     T, H, W = fg.shape
@@ -257,7 +274,7 @@ def segment_robot_region(
     min_area = max(1, int(config.min_area_fraction * H * W))
     out = np.empty_like(fg)
     for t in range(T):
-        gate = fg[t] & robot_coloured(video[t], robot_type)
+        gate = fg[t] & (robot_coloured(video[t], robot_type) if coloured is None else coloured[t])
         closed = (cv2.morphologyEx(gate.astype(np.uint8), cv2.MORPH_CLOSE, kernel) > 0) & fg[t]
         if opening is not None:
             closed = cv2.morphologyEx(closed.astype(np.uint8), cv2.MORPH_OPEN, opening) > 0
@@ -341,9 +358,8 @@ def unobservable_mask(
     w, h = max(8, round(W * scale)), max(8, round(H * scale))
     small = np.stack([cv2.resize(f, (w, h), interpolation=cv2.INTER_AREA) for f in video]).astype(np.float32)
     hidden = np.stack([cv2.resize(dilate_sparse(m, kernel).astype(np.uint8), (w, h)) > 0 for m in twin_masks])
-    samples = np.where(hidden[..., None], np.nan, small)
     seen = ~hidden.all(axis=0)
-    background = np.where(seen[..., None], np.nanmedian(np.where(seen[None, ..., None], samples, 0), axis=0), 255)
+    background = _masked_median(small, ~hidden, np.full((h, w, 3), 255.0, dtype=np.float32))
     void = robot_coloured(background.round().astype(np.uint8), robot_type) & seen
     return cv2.resize(void.astype(np.uint8), (W, H), interpolation=cv2.INTER_NEAREST) > 0
 
