@@ -41,7 +41,12 @@ class RegistrationConfig:
 
     Attributes:
         levels: Long sides (pixels) of the coarse-to-fine silhouette levels.
-        evals: Nelder-Mead evaluations per level.
+        evals: Nelder-Mead evaluations per level. The finest level's budget is what ends the walk along
+            the focal-distance valley (a zoom traded against a move closer): on the basin benchmark
+            (``--scenes 3 --trials 1``) 300 there left scene 2 1.2-2.0 cm off at three of four start
+            distances (focal +2-3.5%), 900 brought all twelve runs within 1 cm and 1 degree.
+        polish_evals: Nelder-Mead evaluations of the sub-frame offset's refit and of the focal scan's
+            polish, both at the finest level from a camera already close.
         loss_frames: Frames in the silhouette loss (evenly spaced over frames with robot pixels).
         search_frames: Of those, the frames that score a global search's candidates.
         max_frames: Frames read per episode (evenly spaced) when it is longer.
@@ -103,7 +108,8 @@ class RegistrationConfig:
     """
 
     levels: tuple[int, ...] = (80, 160, 320)
-    evals: tuple[int, ...] = (350, 300, 300)
+    evals: tuple[int, ...] = (350, 300, 900)
+    polish_evals: int = 150
     loss_frames: int = 30
     search_frames: int = 12
     max_frames: int = 160

@@ -467,7 +467,7 @@ def _register(
                     x,
                     free,
                     simplex_steps(model, centre, free, 0.3),
-                    config.evals[-1] // 2,
+                    config.polish_evals,
                     target=orbit,
                 )
                 say(f"sub-frame offset {shift:+.2f}: IoU {1 - value:.3f}")
@@ -488,7 +488,7 @@ def _register(
                     scanned,
                     free,
                     simplex_steps(model, centre, free, 0.3),
-                    config.evals[-1] // 2,
+                    config.polish_evals,
                     target=orbit,
                 )
                 if value < final_loss(x):
