@@ -48,14 +48,15 @@ Pipeline for one camera of one or several episodes (several = one scene, one sha
    track. IoU, reprojection and the tracked fraction must pass their thresholds for ``confident``;
    failures are reported (``confident: false`` with reasons), never silently used.
 
-Results are cached on disk per episode(s) + camera + video identity + parameters
+Steps 4-5 are :class:`~rebot_lerobot.calibrate.local_fit.LocalFit`'s; this module chooses the initial
+camera and the starts and keeps the better end. Results are cached on disk per episode(s) + camera +
+video identity + parameters
 (:class:`~rebot_lerobot.calibrate.cache.RegistrationCache`).
 :func:`evaluate` runs steps 1 and 6 only, for a given camera (one fitted to other episodes of the scene).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -63,45 +64,17 @@ from pathlib import Path
 import numpy as np
 
 from rebot_lerobot.calibrate.cache import RegistrationCache, fingerprint
-from rebot_lerobot.calibrate.config import KNOWN_INTRINSICS_ROBOTS, Registration, RegistrationConfig, refines
-from rebot_lerobot.calibrate.evidence import (
-    EpisodeData,
-    Twin,
-    episode_data,
-    posed_at,
-    stack_tracks,
-    track_twin_gripper,
-    update_region,
-)
-from rebot_lerobot.calibrate.focal_scan import focal_scan
-from rebot_lerobot.calibrate.framewise import evenly_spaced
-from rebot_lerobot.calibrate.loss import SilhouetteLoss, refine_camera, simplex_steps
-from rebot_lerobot.calibrate.pnp import ALL, NUM_PARAMS, POSE, POSE_FOCAL, CameraModel, PointFit, fit_camera_to_tip
+from rebot_lerobot.calibrate.config import Registration, RegistrationConfig
+from rebot_lerobot.calibrate.evidence import Twin, episode_data, posed_at
+from rebot_lerobot.calibrate.local_fit import LocalFit, Start
+from rebot_lerobot.calibrate.pnp import NUM_PARAMS, CameraModel
 from rebot_lerobot.calibrate.quality import measure_quality
 from rebot_lerobot.calibrate.search import dark_blob_track, global_search, resolve_init
-from rebot_lerobot.calibrate.silhouette import PosedRobot, RobotSilhouette, rasterize
-from rebot_lerobot.calibrate.track import CalibrationError, refine_robot_region
+from rebot_lerobot.calibrate.track import CalibrationError
 from rebot_lerobot.calibrate.view_search import view_search
 from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.episode import Episode
 from rebot_lerobot.timing import stage
-
-
-@dataclasses.dataclass
-class _Start:
-    """A camera the local fit can start from, with the real regions it was judged by: each refresh
-    segments the episode's region anew, shaped by the current twin, and replaces ``d.region_raw`` /
-    ``d.region`` (never writes into them), so holding the arrays is enough to come back to them."""
-
-    label: str
-    model: CameraModel
-    x: np.ndarray
-    used_pnp: bool
-    region_state: list[tuple[np.ndarray, np.ndarray]]
-
-    @classmethod
-    def now(cls, label: str, model: CameraModel, x: np.ndarray, used_pnp: bool, data: list[EpisodeData]) -> _Start:
-        return cls(label, model, x, used_pnp, [(d.region_raw, d.region) for d in data])
 
 
 def default_static_camera(episode: Episode) -> str | None:
@@ -258,244 +231,56 @@ def _register(
     twin: Twin,
     say: Callable[[str], None],
 ) -> Registration:
-    robot_type = twin.robot_type
-    data = episode_data(episodes, camera, config, twin, say)
-    camera_free = [d.region_raw for d in data]  # before any twin shapes the background model
-    H, W = data[0].video.shape[1:3]
-    with_robot = [np.flatnonzero(d.region_raw.reshape(len(d.region_raw), -1).mean(axis=1) > 5e-4) for d in data]
-    if sum(len(w) for w in with_robot) < 3:
-        raise CalibrationError(f"camera {camera!r}: fewer than 3 frames show a moving robot; nothing to register")
-    per_episode_frames = max(3, config.loss_frames // len(data))
-    loss_frames = [evenly_spaced(w, per_episode_frames) for w in with_robot]
-
-    def posed_list(silhouette: RobotSilhouette, shift: float) -> list[PosedRobot]:
-        return [posed_at(silhouette, d, f, shift) for d, f in zip(data, loss_frames, strict=True)]
-
-    def refresh(x: np.ndarray, shift: float, refine: bool = False) -> list[np.ndarray]:
-        # The real region again with the current twin: its background model leaves out where the
-        # twin (dilated) may be, and only components near the twin are kept. Loss-frame regions,
-        # refined by colour at the finest level (where the fit is close enough for the band).
-        out = []
-        for d, f in zip(data, loss_frames, strict=True):
-            posed = posed_at(twin.coarse, d, np.arange(len(d.frames)), shift)
-            K, T = model.matrices(x)
-            masks = rasterize(posed, K, T, W, H)
-            update_region(d, masks, robot_type, config)
-            region = d.region[f]
-            if refine and refines(config, robot_type):
-                region = refine_robot_region(d.video[f], region, masks[f], robot_type, config.refine_band_fraction)
-            out.append(region)
-        return out
-
-    coarse = posed_list(twin.coarse, 0.0)
-    # The searches score thousands of cameras: a subset of the loss frames (indices into them) ranks them.
-    subset = [evenly_spaced(np.arange(len(f)), max(3, config.search_frames // len(data))) for f in loss_frames]
-    centre = np.median(np.concatenate([p.tcp for p in coarse]), axis=0)
-
-    initial, init_label = resolve_init(init, robot_type, W, H)
-    fit_focal = config.fit_focal if config.fit_focal is not None else robot_type not in KNOWN_INTRINSICS_ROBOTS
+    fit = LocalFit(episode_data(episodes, camera, config, twin, say), camera, twin, config, say)
+    data, robot_type = fit.data, twin.robot_type
+    initial, init_label = resolve_init(init, robot_type, fit.width, fit.height)
     base_method = ["silhouette"]
     if initial is None:
         say("no initial camera: global search")
-        raw = [d.region_raw[f[i]] for d, f, i in zip(data, loss_frames, subset, strict=True)]
+        searched, raw = fit.search_subset(fit.coarse, fit.camera_free)
         centres, blobs = [], []
         for d in data:
             posed = posed_at(twin.coarse, d, np.arange(len(d.frames)), 0.0)
             centres.append(0.5 * (posed.ee + posed.tcp))  # the middle of the black gripper
             blobs.append(dark_blob_track(d.video, d.region_raw))
-        track = (np.concatenate(centres), np.concatenate(blobs))
-        searched = [p.subset(i) for p, i in zip(coarse, subset, strict=True)]
         initial = global_search(
             searched,
             raw,
             robot_type,
-            W,
-            H,
-            config.search_focal_factors if fit_focal else (1.0,),
-            blob_track=track,
-            fit_focal=fit_focal,
+            fit.width,
+            fit.height,
+            config.search_focal_factors if fit.fit_focal else (1.0,),
+            blob_track=(np.concatenate(centres), np.concatenate(blobs)),
+            fit_focal=fit.fit_focal,
             static_fraction=config.static_fraction,
         )
         base_method.insert(0, "global_search")
     initial.extra.setdefault("preset", init_label)
-    model = CameraModel(initial)
-    fit_aspect = config.fit_aspect if config.fit_aspect is not None else init_label == "search"
-    free = ALL.copy() if fit_aspect else POSE_FOCAL.copy()
-    if not fit_focal:
-        free[6:] = False
-    x = np.zeros(NUM_PARAMS)
-    regions = refresh(x, 0.0)
+    fit.set_initial(initial, config.fit_aspect if config.fit_aspect is not None else init_label == "search")
 
-    # Gripper tracking + PnP (from the initial camera and from the view search's best).
-    diagonal = float(np.hypot(W, H))
-    all_posed = [posed_at(twin.fine, d, np.arange(len(d.frames)), 0.0) for d in data]
-
-    def track_and_pnp(x: np.ndarray) -> tuple[np.ndarray, bool, bool]:
-        """The camera after PnP of the gripper tracked with ``x`` as prior (where the track is trusted, or
-        PnP improves the coarse silhouette loss; pose only where the focal would move by more than 25%),
-        whether the track was trusted, and whether PnP was used."""
-        tracks = [
-            track_twin_gripper(twin, model, x, p, d.region, np.zeros(3), config.tracker)
-            for p, d in zip(all_posed, data, strict=True)
-        ]
-        ee, rot, uv, valid = stack_tracks(all_posed, tracks)
-        if valid.sum() < 6:
-            say(f"gripper tracked in {int(valid.sum())}/{len(valid)} frames: too few for PnP")
-            return x, False, False
-
-        def pnp(free_params: np.ndarray) -> PointFit:
-            return fit_camera_to_tip(
-                model, x, ee, rot, twin.tip_m, uv, valid, free=free_params,
-                offset_sigma_m=config.tip_offset_sigma_m, inlier_px=0.03 * diagonal,
-            )  # fmt: skip
-
-        point_fit = pnp(free & POSE_FOCAL)
-        if abs(point_fit.x[6] - x[6]) > np.log(1.25):
-            # The tip's track of a pick-and-place barely tells distance from focal length: a focal moved
-            # this far is the track's noise (a basin start: 44% short, 34 cm away). Pose only, then.
-            point_fit = pnp(free & POSE)
-        say(f"gripper tracked in {int(valid.sum())}/{len(valid)} frames; PnP median {point_fit.median_px:.1f} px")
-        # A track that one camera explains to a fraction of a pixel over most frames is stronger
-        # evidence than the coarse silhouette's noise (see RegistrationConfig.trusted_track_fraction).
-        trusted = bool(
-            point_fit.inliers.mean() >= config.trusted_track_fraction
-            and point_fit.median_px <= config.trusted_track_px_fraction * diagonal
-        )
-        if trusted:
-            return point_fit.x, True, True
-        coarse_loss = SilhouetteLoss(model, coarse, regions, config.levels[0], static_fraction=config.static_fraction)
-        if coarse_loss(point_fit.x) < coarse_loss(x):
-            return point_fit.x, False, True
-        return x, False, False
-
-    search = config.view_search
+    # Gripper tracking + PnP from the initial camera and from the view search's best.
     found = None
-    if search is not None:
+    if config.view_search is not None:
         # First the wide search from the initial camera, against the camera-free region (no twin has
         # shaped it). Then its best candidate and the initial camera are judged by the gripper track
         # each gives: the one whose track is trusted wins; where both or neither are, the candidate
         # wins only if its silhouette is clearly better (ViewSearchConfig.min_gain).
-        moving = [r[f[i]] for r, f, i in zip(camera_free, loss_frames, subset, strict=True)]
-        searched = [p.subset(i) for p, i in zip(coarse, subset, strict=True)]
-        found = view_search(searched, moving, initial, search, config.static_fraction)
+        searched, moving = fit.search_subset(fit.coarse, fit.camera_free)
+        found = view_search(searched, moving, initial, config.view_search, config.static_fraction)
         best = 1 - found.candidates[0][0] if found.candidates else float("nan")
         say(f"view search: best candidate IoU {best:.3f}, refined start {1 - found.start_loss:.3f}")
-    x, start_trusted, start_pnp = track_and_pnp(x)
-    starts = [_Start.now("start", model, x, start_pnp, data)]
+    x, start_trusted, start_pnp = fit.track_and_pnp(np.zeros(NUM_PARAMS))
+    starts = [Start.now("start", fit.model, x, start_pnp, data)]
     if found is not None and found.candidates:
-        model = CameraModel(found.candidates[0][1])
-        regions = refresh(np.zeros(NUM_PARAMS), 0.0)
-        x_found, found_trusted, found_pnp = track_and_pnp(np.zeros(NUM_PARAMS))
-        searched_start = _Start.now("view_search", model, x_found, found_pnp, data)
+        fit.model = CameraModel(found.candidates[0][1])
+        fit.regions = fit.refresh(np.zeros(NUM_PARAMS), 0.0)
+        x_found, found_trusted, found_pnp = fit.track_and_pnp(np.zeros(NUM_PARAMS))
+        searched_start = Start.now("view_search", fit.model, x_found, found_pnp, data)
         # Where both tracks or neither are trusted, the start keeps the benefit of the doubt.
         use_search = found_trusted if found_trusted != start_trusted else found.replaced_start
         say(f"tracks trusted: start {start_trusted}, search {found_trusted}; continuing from the "
             f"{'search' if use_search else 'start'}")  # fmt: skip
         starts.insert(0 if use_search else 1, searched_start)
-
-    def level_loss(level: int, shift: float, regions: list[np.ndarray]) -> SilhouetteLoss:
-        long_side = config.levels[level]
-        return SilhouetteLoss(
-            model,
-            posed_list(twin.coarse if long_side < 200 else twin.fine, shift),
-            regions,
-            long_side,
-            static_fraction=config.static_fraction,
-        )
-
-    def local_fit(start: _Start) -> Registration:
-        """Silhouette levels, time offset, sub-frame offset and focal scan from ``start``, then quality."""
-        nonlocal model
-        model, x = start.model, start.x
-        for d, (region_raw, region) in zip(data, start.region_state, strict=True):
-            d.region_raw, d.region = region_raw, region
-        method = list(base_method)
-        if start.label == "view_search":
-            method.insert(-1, "view_search")
-        if start.used_pnp:
-            method.insert(-1, "pnp")
-
-        def offset_scores(level: int, offsets: Sequence[float]) -> dict[float, float]:
-            return {float(o): level_loss(level, o, regions)(x) for o in offsets}
-
-        # Coarse silhouette level at offset 0, then the time offset, then the finer levels at that offset.
-        shift = 0.0
-        # Orbit coordinates at the finest level only: there the camera is close and the valley is what
-        # is left; from a far start the coarse levels need the plain centre moves (Bridge episode 3 from
-        # the moved preset ended at IoU 0.463 with them at every level, 0.829 with them at the finest only).
-        orbit = centre if config.orbit_coordinates else None
-        for level, evals in enumerate(config.evals):
-            finest = level == len(config.evals) - 1
-            regions = refresh(x, shift, refine=finest)
-            loss = level_loss(level, shift, regions)
-            x, value = refine_camera(
-                loss,
-                x,
-                free,
-                simplex_steps(model, centre, free, 1.0 / (1 + level)),
-                evals,
-                target=orbit if finest else None,
-            )
-            say(f"level {config.levels[level]}px, offset {shift:+.2f}: IoU {1 - value:.3f}")
-            if level == 0 and config.time_offsets:
-                scores = offset_scores(min(1, len(config.levels) - 1), config.time_offsets)
-                say("time offsets: " + ", ".join(f"{s:+.1f}:{1 - v:.3f}" for s, v in scores.items()))
-                # The camera just fitted at offset 0 absorbs part of a real offset (with few loss frames it
-                # can score best at 0): the best few offsets each get a short fit of their own to choose by.
-                # The finer levels start from the camera fitted at 0, as with a single candidate.
-                ranked = sorted(scores, key=lambda s: (round(scores[s], 4), abs(s)))[: config.offset_candidates]
-                if len(ranked) > 1:
-                    fitted = {
-                        o: refine_camera(
-                            level_loss(0, o, regions), x, free, simplex_steps(model, centre, free), evals // 2
-                        )[1]
-                        for o in ranked
-                    }
-                    say("refitted offsets: " + ", ".join(f"{s:+.1f}:{1 - v:.3f}" for s, v in fitted.items()))
-                    scores = fitted
-                shift = min(scores, key=lambda s: (round(scores[s], 4), abs(s)))
-        if config.time_offsets and config.subframe_step > 0:
-            # Sub-frame: the neighbours of the chosen offset at the finest level.
-            last = len(config.levels) - 1
-            scores = offset_scores(last, [shift - config.subframe_step, shift, shift + config.subframe_step])
-            best = min(scores, key=lambda s: (round(scores[s], 4), abs(s - shift)))
-            if best != shift:
-                shift = best
-                regions = refresh(x, shift, refine=True)
-                x, value = refine_camera(
-                    level_loss(last, shift, regions),
-                    x,
-                    free,
-                    simplex_steps(model, centre, free, 0.3),
-                    config.polish_evals,
-                    target=orbit,
-                )
-                say(f"sub-frame offset {shift:+.2f}: IoU {1 - value:.3f}")
-
-        if free[6] and config.focal_factors:
-            # The focal length along its valley with the distance (see focal_scan), scanned at the
-            # second-finest level; a camera it finds is polished at the finest and kept only if better there.
-            last = len(config.levels) - 1
-            scan_loss = level_loss(max(0, last - 1), shift, regions)
-            scanned, _, scores = focal_scan(
-                scan_loss, x, centre, config.focal_factors, config.focal_scan_evals, orbit=config.orbit_coordinates
-            )
-            say("focal scan: " + ", ".join(f"x{f:.2f}:{1 - v:.3f}" for f, v in scores.items()))
-            if scanned is not x:
-                final_loss = level_loss(last, shift, regions)
-                polished, value = refine_camera(
-                    final_loss,
-                    scanned,
-                    free,
-                    simplex_steps(model, centre, free, 0.3),
-                    config.polish_evals,
-                    target=orbit,
-                )
-                if value < final_loss(x):
-                    x = polished
-                    method.append("focal_scan")
-                    say(f"focal scan kept: IoU {1 - value:.3f}")
-        return measure_quality(data, camera, twin, model, x, shift, initial, init_label, method, config, say)
 
     # The preferred start's fit is used when it ends confident. Otherwise the other start is fitted too
     # (the coarse scores that chose between them can prefer a wrong basin: Bridge episode 3 from a start
@@ -503,7 +288,7 @@ def _register(
     # the better of the two ends is kept.
     results: list[Registration] = []
     for start in starts:
-        result = local_fit(start)
+        result = fit.fit(start, initial, init_label, base_method)
         if result.confident:
             return result
         results.append(result)
