@@ -1,0 +1,81 @@
+"""LocalFit: the evidence it refuses, the regions a Start holds, and PnP from the tracked gripper."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+
+import tests.test_calibrate as synthetic_videos
+from rebot_lerobot.calibrate import CalibrationError, RegionConfig, RegistrationConfig
+from rebot_lerobot.calibrate.evidence import Twin, episode_data
+from rebot_lerobot.calibrate.local_fit import LocalFit, Start
+from rebot_lerobot.camera import perturbed_camera, pose_error
+from rebot_lerobot.twin.robots import RobotError
+from tests.test_calibrate import make_synthetic, replace_frames
+
+CONFIG = RegistrationConfig(loss_frames=10, region=RegionConfig(use_appearance=False))
+
+
+@pytest.fixture(scope="module")
+def setup() -> Iterator[tuple[dict[str, object], Twin]]:
+    # Video and states in step (the tests' synthetic video is otherwise a frame late): PnP at offset 0.
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(synthetic_videos, "TRUE_SHIFT", 0.0)
+        try:
+            synthetic = make_synthetic()
+        except RobotError as exc:  # no ../shared/menagerie and no internet to fetch the WidowX model
+            pytest.skip(f"robot model not available: {exc}")
+    twin = Twin("widowx_250s")
+    yield synthetic, twin
+    twin.close()
+
+
+def _fit(synthetic: dict[str, object], twin: Twin) -> LocalFit:
+    data = episode_data([synthetic["episode"]], "image_0", CONFIG, twin, lambda message: None)
+    return LocalFit(data, "image_0", twin, CONFIG, lambda message: None)
+
+
+def test_a_video_without_robot_motion_is_refused(setup: tuple[dict[str, object], Twin]) -> None:
+    synthetic, twin = setup
+    still = np.repeat(np.asarray(synthetic["video"])[:1], len(synthetic["video"]), axis=0)
+    episode = replace_frames(synthetic["episode"], still)
+    data = episode_data([episode], "image_0", CONFIG, twin, lambda message: None)
+    with pytest.raises(CalibrationError, match="fewer than 3 frames show a moving robot"):
+        LocalFit(data, "image_0", twin, CONFIG, lambda message: None)
+
+
+def test_a_start_keeps_the_regions_it_was_judged_by(setup: tuple[dict[str, object], Twin]) -> None:
+    """Refreshing the regions with another camera replaces the arrays; a Start still holds its own."""
+    synthetic, twin = setup
+    fit = _fit(synthetic, twin)
+    fit.set_initial(synthetic["truth"], fit_aspect=False)
+    start = Start.now("start", fit.model, np.zeros(8), False, fit.data)
+    kept = [(raw.copy(), region.copy()) for raw, region in start.region_state]
+    moved = np.array([0.0, 0.0, 0.0, 0.08, -0.05, 0.0, 0.0, 0.0])  # 8 cm sideways: another twin, other regions
+    fit.refresh(moved, 0.0)
+    assert not np.array_equal(fit.data[0].region, start.region_state[0][1])
+    for (raw, region), (raw_kept, region_kept) in zip(start.region_state, kept, strict=True):
+        assert np.array_equal(raw, raw_kept) and np.array_equal(region, region_kept)
+
+
+def test_pnp_of_the_tracked_gripper_moves_a_perturbed_camera_towards_the_truth(
+    setup: tuple[dict[str, object], Twin],
+) -> None:
+    synthetic, twin = setup
+    truth = synthetic["truth"]
+    fit = _fit(synthetic, twin)
+    for seed in (1, 2, 4):
+        start = perturbed_camera(truth, 0.02, 2.0, np.random.default_rng(seed))
+        fit.set_initial(start, fit_aspect=False)
+        x, trusted, used = fit.track_and_pnp(np.zeros(8))
+        assert trusted and used  # the video is the twin's: one camera explains the track to a pixel
+        before, after = pose_error(start, truth)[0], pose_error(fit.model.calibration(x), truth)[0]
+        assert after < 0.75 * before, (seed, before, after)
+    # With the focal held, PnP moves the pose only.
+    held = LocalFit(fit.data, "image_0", twin, dataclasses.replace(CONFIG, fit_focal=False), lambda message: None)
+    held.set_initial(start, fit_aspect=False)
+    x_held, _, _ = held.track_and_pnp(np.zeros(8))
+    assert x_held[6] == 0.0 and np.abs(x_held[:6]).max() > 0
