@@ -361,7 +361,8 @@ def rasterize_window(
     frames: np.ndarray | None = None,
     pieces: np.ndarray | None = None,
 ) -> tuple[np.ndarray, tuple[int, int, int, int]]:
-    """:func:`rasterize`'s silhouettes inside the smallest window of the image that holds all of them.
+    """:func:`rasterize`'s silhouettes inside a window of the image that holds all of them (the drawn
+    pieces' projected bounds, clipped to the image).
 
     The image outside the window is empty; inside it the pixels are exactly :func:`rasterize`'s.
     Pieces behind the camera or outside the image cost nothing; each drawn piece is the convex hull of
