@@ -129,13 +129,18 @@ def moving_foreground(
     lab = working_lab(video, config) if lab is None else lab
     h, w = lab.shape[1:3]
     model = np.unique(np.linspace(0, T - 1, min(T, config.model_frames)).round().astype(int))
-    background = np.median(lab[model], axis=0)
     if exclude is not None:
         small_exclude = np.stack(
             [cv2.resize(e.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0 for e in exclude[model]]
         )
-        background = _masked_median(lab[model], ~small_exclude, background)
+        # The plain median only where every sample is left out (it is the masked median's fallback there).
+        everywhere = small_exclude.all(axis=0)
+        fallback = np.zeros((h, w, 3), dtype=np.float32)
+        if everywhere.any():
+            fallback[everywhere] = np.median(lab[model][:, everywhere], axis=0)
+        background = _masked_median(lab[model], ~small_exclude, fallback)
     else:
+        background = np.median(lab[model], axis=0)
         small_exclude = np.zeros((len(model), h, w), dtype=bool)
     masks = np.zeros((T, h, w), dtype=bool)
     area = h * w
