@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from rebot_lerobot.calibrate.track import RegionConfig, moving_foreground, working_lab
@@ -12,8 +13,6 @@ SIZE, FRAMES = 96, 20
 def _scene() -> tuple[np.ndarray, np.ndarray]:
     """A static textured table and a dark block that rests at one place for 14 frames, then moves away;
     returns the video ``(T, H, W, 3)`` and the block's masks ``(T, H, W)``."""
-    import cv2
-
     rng = np.random.default_rng(0)
     # Lightness that varies across the table (the exposure match fits a gain on it), plus sensor noise.
     coarse = rng.integers(90, 210, size=(6, 6, 3)).astype(np.uint8)
@@ -41,8 +40,6 @@ def test_the_twin_left_out_of_the_background_reveals_a_robot_that_rests() -> Non
     excluded = moving_foreground(video, config, exclude, working_lab(video, config))
     found = excluded & block
     assert found[resting].sum() > 0.9 * block[resting].sum()
-    import cv2
-
     # Little else: the working image's blur widens the block by a pixel or two.
     near = np.stack([cv2.dilate(b.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0 for b in block])
     assert (excluded & ~near).sum() < 0.02 * block.sum()

@@ -20,12 +20,11 @@ from rebot_lerobot.calibrate.framewise import dilate_sparse
 from rebot_lerobot.calibrate.pnp import CameraModel, tip_points
 from rebot_lerobot.calibrate.silhouette import PosedRobot, RobotSilhouette, rasterize
 from rebot_lerobot.calibrate.track import (
-    ROBOT_APPEARANCE,
     CalibrationError,
     GripperTrack,
     TrackerConfig,
+    colour_gates,
     keep_components_near,
-    robot_coloured,
     segment_robot_region,
     track_gripper,
     working_lab,
@@ -47,7 +46,7 @@ class EpisodeData:
     qpos: np.ndarray  # (N, J) tracked arm joints for all N episode frames
     gripper: np.ndarray  # (N,)
     lab: np.ndarray  # (T, h, w, 3) float32 working_lab of the video: every region refresh reuses it
-    coloured: np.ndarray | None  # (T, H, W) bool robot_coloured of every frame (None: no appearance gate)
+    coloured: np.ndarray | None  # (T, H, W) bool colour_gates of the video (None: not gated by colour)
 
 
 def read_video(episode: Episode, camera: str, max_frames: int) -> tuple[np.ndarray, np.ndarray]:
@@ -144,9 +143,7 @@ def episode_data(
     for episode in episodes:
         frames, video = read_video(episode, camera, config.max_frames)
         lab = working_lab(video, config.region)
-        coloured = None
-        if config.region.use_appearance and twin.robot_type in ROBOT_APPEARANCE:
-            coloured = np.stack([robot_coloured(frame, twin.robot_type) for frame in video])
+        coloured = colour_gates(video, twin.robot_type, config.region)
         region = segment_robot_region(video, twin.robot_type, config.region, lab=lab, coloured=coloured)
         qpos = track_states(twin.scene, episode).qpos
         gripper = episode.gripper.astype(np.float64)

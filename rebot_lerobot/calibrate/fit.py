@@ -272,8 +272,7 @@ def _register(
     x, start_trusted, start_pnp = fit.track_and_pnp(np.zeros(NUM_PARAMS))
     starts = [Start.now("start", fit.model, x, start_pnp, data)]
     if found is not None and found.candidates:
-        fit.model = CameraModel(found.candidates[0][1])
-        fit.regions = fit.refresh(np.zeros(NUM_PARAMS), 0.0)
+        fit.use_camera(found.candidates[0][1])
         x_found, found_trusted, found_pnp = fit.track_and_pnp(np.zeros(NUM_PARAMS))
         searched_start = Start.now("view_search", fit.model, x_found, found_pnp, data)
         # Where both tracks or neither are trusted, the start keeps the benefit of the doubt.

@@ -10,6 +10,12 @@ import cv2
 import numpy as np
 
 
+def level_size(width: int, height: int, long_side: int) -> tuple[int, int]:
+    """Width and height (pixels) of a ``width`` x ``height`` image scaled to ``long_side`` (never up, at least 8)."""
+    scale = min(1.0, long_side / max(width, height))
+    return max(8, round(width * scale)), max(8, round(height * scale))
+
+
 def evenly_spaced(items: np.ndarray, count: int) -> np.ndarray:
     """At most ``count`` of ``items`` (1-D), evenly spread, the first and the last included, in order."""
     if len(items) <= count:

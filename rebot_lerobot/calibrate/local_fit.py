@@ -98,10 +98,14 @@ class LocalFit:
     def set_initial(self, initial: CameraCalibration, fit_aspect: bool) -> None:
         """Start from ``initial``: the free parameters (pose, focal unless held, aspect where asked) and the
         regions refreshed with its twin."""
-        self.model = CameraModel(initial)
         self.free = ALL.copy() if fit_aspect else POSE_FOCAL.copy()
         if not self.fit_focal:
             self.free[6:] = False
+        self.use_camera(initial)
+
+    def use_camera(self, camera: CameraCalibration) -> None:
+        """Continue from ``camera`` (the parameters ``x`` are relative to it): the regions refreshed with its twin."""
+        self.model = CameraModel(camera)
         self.regions = self.refresh(np.zeros(len(self.free)), 0.0)
 
     def posed(self, silhouette: RobotSilhouette, shift: float) -> list[PosedRobot]:
@@ -119,10 +123,10 @@ class LocalFit:
         leaves out where the twin (dilated) may be, and only components near the twin are kept; refined by
         colour where ``refine`` (the finest level, where the fit is close enough for the band)."""
         assert self.model is not None
+        K, T = self.model.matrices(x)
         out = []
         for d, f in zip(self.data, self.loss_frames, strict=True):
             posed = posed_at(self.twin.coarse, d, np.arange(len(d.frames)), shift)
-            K, T = self.model.matrices(x)
             masks = rasterize(posed, K, T, self.width, self.height)
             update_region(d, masks, self.robot_type, self.config)
             region = d.region[f]

@@ -5,15 +5,10 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from rebot_lerobot.calibrate.framewise import level_size
 from rebot_lerobot.calibrate.pnp import CameraModel, nelder_mead, orbit_basis
 from rebot_lerobot.calibrate.raster import project_pieces, soft_iou_sums
 from rebot_lerobot.calibrate.silhouette import MIN_DEPTH_M, PosedRobot
-
-
-def level_size(width: int, height: int, long_side: int) -> tuple[int, int]:
-    """Width and height (pixels) of a ``width`` x ``height`` image scaled to ``long_side`` (never up, at least 8)."""
-    scale = min(1.0, long_side / max(width, height))
-    return max(8, round(width * scale)), max(8, round(height * scale))
 
 
 class SilhouetteLoss:

@@ -27,7 +27,7 @@ from dataclasses import asdict, dataclass
 import cv2
 import numpy as np
 
-from rebot_lerobot.calibrate.framewise import dilate_sparse, parallel_frames
+from rebot_lerobot.calibrate.framewise import dilate_sparse, level_size, parallel_frames
 from rebot_lerobot.errors import RebotError
 
 
@@ -98,8 +98,7 @@ def working_lab(video: np.ndarray, config: RegionConfig) -> np.ndarray:
     (``work_long_side``), lightly blurred: the same for every background model of one video, so
     registration computes it once (:class:`~rebot_lerobot.calibrate.evidence.EpisodeData`)."""
     T, H, W = video.shape[:3]
-    scale = min(1.0, config.work_long_side / max(H, W))
-    w, h = max(8, round(W * scale)), max(8, round(H * scale))
+    w, h = level_size(W, H, config.work_long_side)
     lab = np.empty((T, h, w, 3), dtype=np.float32)
     for t in range(T):
         small = cv2.resize(video[t], (w, h), interpolation=cv2.INTER_AREA)
@@ -129,6 +128,7 @@ def moving_foreground(
     lab = working_lab(video, config) if lab is None else lab
     h, w = lab.shape[1:3]
     model = np.unique(np.linspace(0, T - 1, min(T, config.model_frames)).round().astype(int))
+    samples = lab[model]  # the background model's frames (a copy: taken once)
     if exclude is not None:
         small_exclude = np.stack(
             [cv2.resize(e.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0 for e in exclude[model]]
@@ -137,10 +137,10 @@ def moving_foreground(
         everywhere = small_exclude.all(axis=0)
         fallback = np.zeros((h, w, 3), dtype=np.float32)
         if everywhere.any():
-            fallback[everywhere] = np.median(lab[model][:, everywhere], axis=0)
-        background = _masked_median(lab[model], ~small_exclude, fallback)
+            fallback[everywhere] = np.median(samples[:, everywhere], axis=0)
+        background = _masked_median(samples, ~small_exclude, fallback)
     else:
-        background = np.median(lab[model], axis=0)
+        background = np.median(samples, axis=0)
         small_exclude = np.zeros((len(model), h, w), dtype=bool)
     masks = np.zeros((T, h, w), dtype=bool)
     area = h * w
@@ -149,7 +149,7 @@ def moving_foreground(
     for round_ in range(2):
         if round_:
             excluded = np.stack([cv2.dilate(m.astype(np.uint8), grow) > 0 for m in masks[model]]) | small_exclude
-            background = _masked_median(lab[model], ~excluded, background)
+            background = _masked_median(samples, ~excluded, background)
         for t in range(T):
             frame = _match_exposure(lab[t], background, ~masks[t])
             delta = np.sqrt(np.square(frame - background).sum(axis=-1))
@@ -234,6 +234,14 @@ def robot_coloured(frame: np.ndarray, robot_type: str) -> np.ndarray:
     return out
 
 
+def colour_gates(video: np.ndarray, robot_type: str, config: RegionConfig) -> np.ndarray | None:
+    """``(T, H, W)`` bool :func:`robot_coloured` of every frame, or None where the region is not gated by
+    colour (``use_appearance`` off, or a robot without an appearance prior)."""
+    if not config.use_appearance or robot_type not in ROBOT_APPEARANCE:
+        return None
+    return np.stack([robot_coloured(frame, robot_type) for frame in video])
+
+
 def remove_small_components(mask: np.ndarray, min_area: int) -> np.ndarray:
     """``mask`` without its 8-connected components smaller than ``min_area`` pixels."""
     count, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
@@ -260,7 +268,7 @@ def segment_robot_region(
         foreground: Precomputed ``(T, H, W)`` bool moving foreground (else computed here).
         exclude: Samples left out of the background model (see :func:`moving_foreground`).
         lab: The video's :func:`working_lab` where already computed.
-        coloured: ``(T, H, W)`` bool :func:`robot_coloured` of every frame where already computed.
+        coloured: The video's :func:`colour_gates` where already computed.
 
     Returns:
         ``(T, H, W)`` bool, True = robot.
@@ -269,7 +277,8 @@ def segment_robot_region(
     if video.ndim != 4 or video.shape[0] < 2:
         raise CalibrationError(f"need a video (T >= 2, H, W, 3), got shape {video.shape}")
     fg = moving_foreground(video, config, exclude, lab) if foreground is None else np.asarray(foreground, dtype=bool)
-    if not config.use_appearance or robot_type not in ROBOT_APPEARANCE:
+    coloured = colour_gates(video, robot_type, config) if coloured is None else coloured
+    if coloured is None:
         return fg
     T, H, W = fg.shape
     diagonal = float(np.hypot(H, W))
@@ -279,7 +288,7 @@ def segment_robot_region(
     min_area = max(1, int(config.min_area_fraction * H * W))
     out = np.empty_like(fg)
     for t in range(T):
-        gate = fg[t] & (robot_coloured(video[t], robot_type) if coloured is None else coloured[t])
+        gate = fg[t] & coloured[t]
         closed = (cv2.morphologyEx(gate.astype(np.uint8), cv2.MORPH_CLOSE, kernel) > 0) & fg[t]
         if opening is not None:
             closed = cv2.morphologyEx(closed.astype(np.uint8), cv2.MORPH_OPEN, opening) > 0
@@ -359,8 +368,7 @@ def unobservable_mask(
     """
     H, W = twin_masks.shape[1:]
     kernel = _disk(max(1, round(margin_fraction * float(np.hypot(H, W)))))
-    scale = min(1.0, 320 / max(H, W))
-    w, h = max(8, round(W * scale)), max(8, round(H * scale))
+    w, h = level_size(W, H, 320)
     small = np.stack([cv2.resize(f, (w, h), interpolation=cv2.INTER_AREA) for f in video]).astype(np.float32)
     hidden = np.stack([cv2.resize(dilate_sparse(m, kernel).astype(np.uint8), (w, h)) > 0 for m in twin_masks])
     seen = ~hidden.all(axis=0)
