@@ -79,3 +79,25 @@ def test_pnp_of_the_tracked_gripper_moves_a_perturbed_camera_towards_the_truth(
     held.set_initial(start, fit_aspect=False)
     x_held, _, _ = held.track_and_pnp(np.zeros(8))
     assert x_held[6] == 0.0 and np.abs(x_held[:6]).max() > 0
+
+
+def test_a_camera_refreshed_again_reuses_its_region(setup: tuple[dict[str, object], Twin]) -> None:
+    """A start's camera is refreshed again after the other start: the region is the one computed then,
+    without segmenting again; only the last few are kept."""
+    import rebot_lerobot.calibrate.evidence as evidence
+
+    synthetic, twin = setup
+    fit = _fit(synthetic, twin)
+    fit.set_initial(synthetic["truth"], fit_aspect=False)
+    first = fit.data[0].region_raw.copy()
+    moved = np.array([0.0, 0.0, 0.0, 0.08, -0.05, 0.0, 0.0, 0.0])
+    fit.refresh(moved, 0.0)
+    segmented = []
+    original = evidence.segment_robot_region
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(evidence, "segment_robot_region", lambda *a, **k: segmented.append(1) or original(*a, **k))
+        fit.refresh(np.zeros(8), 0.0)
+        assert not segmented and np.array_equal(fit.data[0].region_raw, first)
+        for step in range(1, 7):
+            fit.refresh(np.r_[0.0, 0.0, 0.0, 0.01 * step, 0.0, 0.0, 0.0, 0.0], 0.0)
+    assert len(segmented) == 6 and len(fit.data[0].refreshed) == 4

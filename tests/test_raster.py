@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rebot_lerobot.calibrate.raster import fill_pieces, project_pieces, soft_iou_sums
+from rebot_lerobot.calibrate.raster import empty_canvases, fill_frames, fill_pieces, project_pieces, soft_iou_sums
 
 
 def _inside_convex(points: np.ndarray, rows: int, cols: int) -> np.ndarray:
@@ -106,3 +106,54 @@ def test_soft_iou_sums_match_a_reference(static_fraction: float) -> None:
     assert soft.any() and (static_fraction < 0 or not keep.all())
     assert inter == pytest.approx(np.minimum(soft, targets).sum(axis=0)[keep].sum(), rel=1e-5)
     assert union == pytest.approx(np.maximum(soft, targets).sum(axis=0)[keep].sum(), rel=1e-5)
+
+
+def test_a_hull_does_not_depend_on_the_order_its_sort_starts_from() -> None:
+    # The loss keeps each piece's sorted point order from the last camera; any starting order must fill
+    # the same pixels (ties of equal points included).
+    rng = np.random.default_rng(3)
+    points, slices = _pieces(rng, 8, 3.0)
+    points[0, 5] = points[0, 4]  # an exact duplicate point
+    u, v = points[..., 0].copy(), points[..., 1].copy()
+    draw = np.ones((1, len(slices)), dtype=bool)
+    canvases, spans, orders = empty_canvases(1, u.shape[1], 40, 48, 1)
+    fill_frames(u, v, draw, slices, canvases, spans, orders, 0)
+    reference = canvases.copy()
+    for start, stop in slices:
+        assert np.all(np.diff(u[0, orders[0, start:stop]]) >= 0)  # left sorted by x
+    shuffled = orders.copy()
+    for start, stop in slices:
+        shuffled[0, start:stop] = rng.permutation(shuffled[0, start:stop])
+    canvases[:] = 0
+    fill_frames(u, v, draw, slices, canvases, spans, shuffled, 0)
+    assert reference.any() and np.array_equal(canvases, reference)
+
+
+def test_the_loss_on_two_threads_equals_the_one_thread_sums() -> None:
+    from rebot_lerobot.calibrate.loss import SilhouetteLoss
+    from rebot_lerobot.calibrate.pnp import CameraModel
+    from rebot_lerobot.calibrate.silhouette import MIN_DEPTH_M, PosedRobot
+    from rebot_lerobot.camera import CameraCalibration
+
+    rng = np.random.default_rng(4)
+    frames, per_piece, pieces = 9, 12, 6
+    # Boxes of points 0.6-1.0 m in front of a camera at the origin.
+    centres = rng.uniform([-0.15, -0.1, 0.6], [0.15, 0.1, 1.0], size=(frames, pieces, 1, 3))
+    points = (centres + rng.normal(0, 0.03, size=(frames, pieces, per_piece, 3))).reshape(frames, -1, 3)
+    slices = np.array([[k * per_piece, (k + 1) * per_piece] for k in range(pieces)])
+    posed = PosedRobot(points=np.ascontiguousarray(points), piece_slices=slices, tcp=points[:, 0], ee=None,
+                       ee_rotation=None)  # fmt: skip
+    camera = CameraCalibration(64, 48, np.array([[60.0, 0, 32], [0, 60.0, 24], [0, 0, 1]]), np.eye(4), {})
+    regions = rng.uniform(size=(frames, 48, 64)) > 0.7
+    for static in (None, 0.5):
+        loss = SilhouetteLoss(CameraModel(camera), [posed], [regions], 64, static_fraction=static)
+        for _ in range(3):  # the kept canvases and orders are clean after each evaluation
+            x = rng.normal(0, 0.02, 8) * np.r_[np.ones(7), 0.0]
+            K_level, T = loss._level_camera(x)
+            u, v, draw, _ = project_pieces(
+                posed.points, slices, K_level, T, 128, 96, np.ones(pieces, dtype=bool), MIN_DEPTH_M
+            )
+            inter, union = soft_iou_sums(
+                u, v, draw, slices, 2, loss.targets[0], loss.target_sums[0], -1.0 if static is None else static
+            )
+            assert draw.any() and loss(x) == 1.0 - inter / max(union, 1.0)

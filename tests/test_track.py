@@ -53,3 +53,24 @@ def test_pixels_left_out_of_every_frame_fall_back_to_the_plain_median() -> None:
     with_corner = moving_foreground(video, config, exclude)
     assert not with_corner[:, 60:90, 0:30].any()
     assert np.array_equal(with_corner, moving_foreground(video, config, np.zeros_like(block)))
+
+
+def test_the_masked_median_is_the_median_of_the_valid_samples() -> None:
+    from rebot_lerobot.calibrate.track import _masked_median
+
+    rng = np.random.default_rng(1)
+    values = rng.normal(50, 20, size=(9, 7, 5, 3)).astype(np.float32)
+    values[2, 0, 0] = values[5, 0, 0]  # ties
+    valid = rng.uniform(size=(9, 7, 5)) > 0.4
+    valid[:, 3, 3] = False  # no valid sample: the fallback
+    valid[:, 1, 1] = False
+    valid[4, 1, 1] = True  # one sample
+    fallback = rng.normal(size=(7, 5, 3)).astype(np.float32)
+    median = _masked_median(values, valid, fallback)
+    expected = np.empty_like(fallback)
+    for y, x in np.ndindex(7, 5):
+        samples = values[valid[:, y, x], y, x]
+        expected[y, x] = np.median(samples, axis=0) if len(samples) else fallback[y, x]
+    assert median.dtype == np.float32
+    assert np.allclose(median, expected, atol=1e-5)
+    assert np.array_equal(median[1, 1], values[4, 1, 1])

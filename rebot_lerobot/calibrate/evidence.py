@@ -9,6 +9,8 @@ time offset).
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -47,6 +49,9 @@ class EpisodeData:
     gripper: np.ndarray  # (N,)
     lab: np.ndarray  # (T, h, w, 3) float32 working_lab of the video: every region refresh reuses it
     coloured: np.ndarray | None  # (T, H, W) bool colour_gates of the video (None: not gated by colour)
+    # update_region's last few results (bit-packed) by the twin masks they came from: a start's camera is
+    # refreshed again after the other start was tried
+    refreshed: dict[bytes, np.ndarray] = dataclasses.field(default_factory=dict)
 
 
 def read_video(episode: Episode, camera: str, max_frames: int) -> tuple[np.ndarray, np.ndarray]:
@@ -152,16 +157,26 @@ def episode_data(
     return data
 
 
+_REFRESHES_KEPT = 4  # per episode, ~1 MB each at 640x480 x 28 frames
+
+
 def update_region(d: EpisodeData, twin_masks: np.ndarray, robot_type: str, config: RegistrationConfig) -> None:
     """Recompute ``d.region_raw`` with the background model leaving out the dilated twin, and ``d.region``."""
     H, W = twin_masks.shape[1:]
     diagonal = float(np.hypot(H, W))
     radius = max(1, round(config.exclude_fraction * diagonal))
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
-    exclude = np.stack([dilate_sparse(m, kernel) for m in twin_masks])
-    d.region_raw = segment_robot_region(
-        d.video, robot_type, config.region, exclude=exclude, lab=d.lab, coloured=d.coloured
-    )
+    key = hashlib.blake2b(np.packbits(twin_masks).tobytes() + repr((twin_masks.shape, config)).encode()).digest()
+    if key in d.refreshed:
+        d.region_raw = np.unpackbits(d.refreshed[key], count=twin_masks.size).reshape(twin_masks.shape).astype(bool)
+    else:
+        exclude = np.stack([dilate_sparse(m, kernel) for m in twin_masks])
+        d.region_raw = segment_robot_region(
+            d.video, robot_type, config.region, exclude=exclude, lab=d.lab, coloured=d.coloured
+        )
+        d.refreshed[key] = np.packbits(d.region_raw)
+        while len(d.refreshed) > _REFRESHES_KEPT:
+            d.refreshed.pop(next(iter(d.refreshed)))
     distance = config.near_fraction * diagonal
     d.region = np.stack([keep_components_near(r, m, distance) for r, m in zip(d.region_raw, twin_masks, strict=True)])
 

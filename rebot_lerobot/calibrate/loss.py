@@ -5,9 +5,9 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from rebot_lerobot.calibrate.framewise import level_size
+from rebot_lerobot.calibrate.framewise import level_size, split_in_two
 from rebot_lerobot.calibrate.pnp import CameraModel, nelder_mead, orbit_basis
-from rebot_lerobot.calibrate.raster import project_pieces, soft_iou_sums
+from rebot_lerobot.calibrate.raster import accumulate_rows, empty_canvases, fill_frames, iou_totals, project_pieces
 from rebot_lerobot.calibrate.silhouette import MIN_DEPTH_M, PosedRobot
 
 
@@ -37,6 +37,7 @@ class SilhouetteLoss:
             for r in regions
         ]
         self.target_sums = [target.sum(axis=0) for target in self.targets]
+        self._scratch_canvases: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
     def rebased(self, model: CameraModel) -> SilhouetteLoss:
         """The same loss (same frames, size and targets) around another base camera of the same size."""
@@ -45,28 +46,69 @@ class SilhouetteLoss:
         other.model = model
         return other
 
-    def _projected(self, x: np.ndarray, posed: PosedRobot) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Supersampled pixel columns, rows ``(F, P)`` and pieces to draw ``(F, K)`` for camera ``x``."""
+    def _level_camera(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Intrinsics of the supersampled level image and the camera pose (4, 4) for camera ``x``."""
         K, T = self.model.matrices(x)
         ss = self.ss
         K_level = np.diag([ss, ss, 1.0]) @ self.scale @ K
         K_level[0, 2] += (ss - 1) / 2  # supersampled pixel centres
         K_level[1, 2] += (ss - 1) / 2
-        wanted = np.ones(len(posed.piece_slices), dtype=bool)
-        u, v, draw, _ = project_pieces(
-            posed.points, posed.piece_slices, K_level, T, self.width * ss, self.height * ss, wanted, MIN_DEPTH_M
-        )
-        return u, v, draw
+        return K_level, T
 
     def __call__(self, x: np.ndarray) -> float:
-        inter = union = 0.0
+        K_level, T = self._level_camera(x)
         static = -1.0 if self.static_fraction is None else float(self.static_fraction)
+        inter = union = 0.0
         for posed, target, target_sum in zip(self.posed, self.targets, self.target_sums, strict=True):
-            u, v, draw = self._projected(x, posed)
-            both, either = soft_iou_sums(u, v, draw, posed.piece_slices, self.ss, target, target_sum, static)
+            both, either = self._sums(posed, target, target_sum, K_level, T, static)
             inter += both
             union += either
         return 1.0 - inter / max(union, 1.0)
+
+    def _sums(
+        self,
+        posed: PosedRobot,
+        target: np.ndarray,
+        target_sum: np.ndarray,
+        K_level: np.ndarray,
+        T: np.ndarray,
+        static: float,
+    ) -> tuple[float, float]:
+        """:func:`~rebot_lerobot.calibrate.raster.soft_iou_sums` of one episode on two threads: the frames'
+        pieces projected and filled in two halves, then the target rows summed in two halves (each pixel
+        still adds its frames in order: the same value as on one thread)."""
+        key = (len(target), posed.points.shape[1])
+        canvases, spans, orders = self._scratch(*key)
+        wanted = np.ones(len(posed.piece_slices), dtype=bool)
+        sums = np.zeros((3, self.height, self.width), dtype=np.float32)
+        ss = self.ss
+
+        def fill(start: int, stop: int) -> None:
+            u, v, draw, _ = project_pieces(
+                posed.points[start:stop], posed.piece_slices, K_level, T, self.width * ss, self.height * ss,
+                wanted, MIN_DEPTH_M,
+            )  # fmt: skip
+            fill_frames(u, v, draw, posed.piece_slices, canvases, spans, orders, start)
+
+        def accumulate(start: int, stop: int) -> None:
+            accumulate_rows(canvases, spans, ss, target, sums[0], sums[1], sums[2], start, stop)
+
+        try:
+            split_in_two(fill, len(target))
+            split_in_two(accumulate, self.height)
+        except BaseException:
+            self._scratch_canvases.pop(key, None)  # left part-filled: made anew when next needed
+            raise
+        return iou_totals(sums[0], sums[1], sums[2], target_sum, static, len(target))
+
+    def _scratch(self, frames: int, points: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Zero canvases, empty spans and the last point orders for ``frames`` frames of ``points`` points
+        (every evaluation leaves the canvases zero), kept between evaluations: the finest level's canvases
+        are several MB, and the last camera's orders make the hulls' sort about linear."""
+        key = (frames, points)
+        if key not in self._scratch_canvases:
+            self._scratch_canvases[key] = empty_canvases(frames, points, self.height, self.width, self.ss)
+        return self._scratch_canvases[key]
 
 
 def twin_moves(masks: np.ndarray, static_fraction: float | None) -> np.ndarray:

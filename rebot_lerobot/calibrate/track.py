@@ -25,9 +25,10 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 import cv2
+import numba
 import numpy as np
 
-from rebot_lerobot.calibrate.framewise import dilate_sparse, level_size, parallel_frames
+from rebot_lerobot.calibrate.framewise import dilate_sparse, level_size, parallel_frames, split_in_two
 from rebot_lerobot.errors import RebotError
 
 
@@ -146,33 +147,60 @@ def moving_foreground(
     area = h * w
     close = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
     grow = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7))
+
+    def segment(t: int) -> np.ndarray:
+        frame = _match_exposure(lab[t], background, ~masks[t])
+        delta = np.sqrt(np.square(frame - background).sum(axis=-1))
+        mask = _hysteresis(delta, config.low_threshold, config.high_threshold)
+        mask = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, close) > 0
+        mask = _fill_holes(mask, int(config.max_hole_fraction * area))
+        return remove_small_components(mask, max(1, int(config.min_area_fraction * area)))
+
     for round_ in range(2):
         if round_:
             excluded = np.stack([cv2.dilate(m.astype(np.uint8), grow) > 0 for m in masks[model]]) | small_exclude
             background = _masked_median(samples, ~excluded, background)
-        for t in range(T):
-            frame = _match_exposure(lab[t], background, ~masks[t])
-            delta = np.sqrt(np.square(frame - background).sum(axis=-1))
-            mask = _hysteresis(delta, config.low_threshold, config.high_threshold)
-            mask = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, close) > 0
-            mask = _fill_holes(mask, int(config.max_hole_fraction * area))
-            masks[t] = remove_small_components(mask, max(1, int(config.min_area_fraction * area)))
+        # Frames are independent within a round (each reads only its own last mask).
+        masks = np.stack(parallel_frames(segment, T))
     return np.stack([cv2.resize(m.astype(np.uint8) * 255, (W, H), interpolation=cv2.INTER_LINEAR) > 127 for m in masks])
 
 
 def _masked_median(values: np.ndarray, valid: np.ndarray, fallback: np.ndarray) -> np.ndarray:
-    """Per-pixel median ``(h, w, 3)`` of the valid samples of ``values`` ``(N, h, w, 3)``; ``fallback`` where none.
+    """Per-pixel median ``(h, w, 3)`` float32 of the valid samples of ``values`` ``(N, h, w, 3)``
+    (``valid`` ``(N, h, w)`` bool); ``fallback`` ``(h, w, 3)`` where none is valid. The mean of the two
+    middle values for an even count. Compiled, on two threads (the numpy sort it replaces took most of a
+    region refresh)."""
+    values = np.ascontiguousarray(values, dtype=np.float32)
+    valid = np.ascontiguousarray(valid, dtype=np.bool_)
+    fallback = np.ascontiguousarray(fallback, dtype=np.float32)
+    out = np.empty(values.shape[1:], dtype=np.float32)
+    split_in_two(lambda start, stop: _masked_median_rows(values, valid, fallback, out, start, stop), out.shape[0])
+    return out
 
-    Invalid samples sort last as +inf, so the median is read at index ``(n - 1) / 2`` of each sorted
-    column (several times faster than ``np.nanmedian``).
-    """
-    data = np.where(valid[..., None], values, np.inf).astype(np.float32)
-    data.sort(axis=0)
-    n = valid.sum(axis=0)
-    low = np.maximum((n - 1) // 2, 0)[None, :, :, None].repeat(3, axis=-1)
-    high = np.maximum(n // 2, 0)[None, :, :, None].repeat(3, axis=-1)
-    median = 0.5 * (np.take_along_axis(data, low, 0)[0] + np.take_along_axis(data, high, 0)[0])
-    return np.where((n > 0)[..., None], median, fallback).astype(np.float32)
+
+@numba.njit(cache=True, nogil=True)
+def _masked_median_rows(
+    values: np.ndarray, valid: np.ndarray, fallback: np.ndarray, out: np.ndarray, row_start: int, row_stop: int
+) -> None:
+    """:func:`_masked_median` of rows ``row_start .. row_stop`` into ``out`` (insertion sort per pixel:
+    a few tens of samples)."""
+    count, _, w, channels = values.shape
+    sorted_ = np.empty(count, dtype=np.float32)
+    half = np.float32(0.5)
+    for y in range(row_start, row_stop):
+        for x in range(w):
+            for c in range(channels):
+                n = 0
+                for i in range(count):
+                    if valid[i, y, x]:
+                        value = values[i, y, x, c]
+                        j = n
+                        while j > 0 and sorted_[j - 1] > value:
+                            sorted_[j] = sorted_[j - 1]
+                            j -= 1
+                        sorted_[j] = value
+                        n += 1
+                out[y, x, c] = fallback[y, x, c] if n == 0 else half * (sorted_[(n - 1) // 2] + sorted_[n // 2])
 
 
 def _match_exposure(frame: np.ndarray, background: np.ndarray, valid: np.ndarray) -> np.ndarray:

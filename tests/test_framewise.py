@@ -1,0 +1,44 @@
+"""Per-frame helpers: the two-thread split every compiled kernel of the registration runs on."""
+
+from __future__ import annotations
+
+import os
+import threading
+
+import pytest
+
+from rebot_lerobot.calibrate.framewise import evenly_spaced, split_in_two
+
+
+@pytest.mark.parametrize("count", [0, 1, 2, 7, 100])
+def test_the_split_covers_every_index_once(count: int) -> None:
+    seen: list[int] = []
+    threads: set[str] = set()
+    lock = threading.Lock()
+
+    def work(start: int, stop: int) -> None:
+        with lock:
+            seen.extend(range(start, stop))
+            threads.add(threading.current_thread().name)
+
+    split_in_two(work, count)
+    assert sorted(seen) == list(range(count))
+    if count >= 2 and (os.cpu_count() or 1) >= 2:
+        assert len(threads) == 2
+
+
+def test_an_error_in_either_half_reaches_the_caller() -> None:
+    def work(start: int, stop: int) -> None:
+        if start > 0:
+            raise ValueError("second half")
+
+    with pytest.raises(ValueError, match="second half"):
+        split_in_two(work, 10)
+    split_in_two(lambda start, stop: None, 10)  # the helper thread still works
+
+
+def test_evenly_spaced_keeps_the_ends() -> None:
+    import numpy as np
+
+    picked = evenly_spaced(np.arange(10), 4)
+    assert picked[0] == 0 and picked[-1] == 9 and len(picked) == 4
