@@ -79,6 +79,8 @@ class RegistrationConfig:
             the quality figures; None = for robots with a distinctive colour only
             (:data:`REFINE_ROBOTS`: the black WidowX; the white-and-black Panda on white tables is not).
         refine_band_fraction: Half width of that refinement's band around the twin (diagonal fraction).
+        refine_iterations: GrabCut iterations of that refinement (2 gives the four shared Bridge episodes'
+            IoU within 0.003 and reprojection within 0.3 px of 4 iterations' in ~60% of the time).
         orbit_coordinates: At the finest level (and the sub-frame and focal-scan polish) the local
             fit's Nelder-Mead moves the camera in orbit coordinates about the workspace centre
             (:func:`~rebot_lerobot.calibrate.pnp.orbit_basis`: pan, orbit, distance, dolly zoom) rather
@@ -129,6 +131,7 @@ class RegistrationConfig:
     subframe_step: float = 0.25
     refine_region: bool | None = None
     refine_band_fraction: float = 0.03
+    refine_iterations: int = 2
     orbit_coordinates: bool = True
     static_fraction: float | None = 0.9
     trusted_track_fraction: float = 0.6

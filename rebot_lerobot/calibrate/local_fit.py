@@ -132,7 +132,12 @@ class LocalFit:
             region = d.region[f]
             if refine and refines(self.config, self.robot_type):
                 region = refine_robot_region(
-                    d.video[f], region, masks[f], self.robot_type, self.config.refine_band_fraction
+                    d.video[f],
+                    region,
+                    masks[f],
+                    self.robot_type,
+                    self.config.refine_band_fraction,
+                    self.config.refine_iterations,
                 )
             out.append(region)
         return out

@@ -66,7 +66,9 @@ def measure_quality(
         initial_masks.append(render_robot_masks(robot_type, initial, d.qpos[d.frames], d.gripper[d.frames], twin.fine))
         update_region(d, masks, robot_type, config)
         if refines(config, robot_type):
-            d.region = refine_robot_region(d.video, d.region, masks, robot_type, config.refine_band_fraction)
+            d.region = refine_robot_region(
+                d.video, d.region, masks, robot_type, config.refine_band_fraction, config.refine_iterations
+            )
         observable.append(~unobservable_mask(d.video, masks, robot_type) & twin_moves(masks, config.static_fraction))
 
     # Track the gripper with the final camera, fit the tip point's correction (ee_offset_m) with the

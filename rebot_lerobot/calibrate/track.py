@@ -330,7 +330,7 @@ def refine_robot_region(
     twin_masks: np.ndarray,
     robot_type: str,
     band_fraction: float = 0.03,
-    iterations: int = 4,
+    iterations: int = 2,
 ) -> np.ndarray:
     """The real robot region refined by colour: GrabCut in a band around the twin, per frame.
 

@@ -20,13 +20,14 @@ scene 2 ended confident 12 cm off with the focal 22% short).
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
-from rebot_lerobot.calibrate.framewise import evenly_spaced, level_size
+from rebot_lerobot.calibrate.framewise import evenly_spaced, level_size, parallel_frames
 from rebot_lerobot.calibrate.loss import SilhouetteLoss, refine_camera, simplex_steps
 from rebot_lerobot.calibrate.pnp import NUM_PARAMS, POSE, CameraModel, nelder_mead, rotation_matrix
 from rebot_lerobot.calibrate.silhouette import PosedRobot, rasterize
@@ -274,20 +275,23 @@ def view_search(
         for a in config.azimuth_deg for e in config.elevation_deg for r in config.roll_deg
         for d in config.distance_factors
     ]  # fmt: skip
+    # Candidates are independent and mostly compiled or OpenCV work (the GIL released): two threads.
     quick = _prepass_scorer(posed, regions, start, config, static_fraction)
-    scored = sorted(((candidate(g, quick or scorer)[0], i) for i, g in enumerate(grid)), key=lambda s: s[0])
+    values = parallel_frames(lambda i: candidate(grid[i], quick or scorer)[0], len(grid))
+    scored = sorted(zip(values, range(len(grid)), strict=True), key=lambda s: s[0])
     if quick is not None:
-        scored = sorted(((candidate(grid[i])[0], i) for _, i in scored[: config.prepass_keep]), key=lambda s: s[0])
-    refined: list[tuple[float, CameraCalibration]] = []
-    for value, index in scored[: config.keep]:
-        if value >= 1.0:
-            break
-        steps = np.array([config.angle_step_deg] * 3 + [config.log_distance_step])
+        kept = [i for _, i in scored[: config.prepass_keep]]
+        values = parallel_frames(lambda j: candidate(grid[kept[j]])[0], len(kept))
+        scored = sorted(zip(values, kept, strict=True), key=lambda s: s[0])
+    steps = np.array([config.angle_step_deg] * 3 + [config.log_distance_step])
+
+    def refine_view(index: int) -> tuple[float, CameraCalibration | None]:
         view, _, _ = nelder_mead(lambda v: candidate(v)[0], grid[index], steps, max_evals=config.view_evals)
-        best_value, camera = candidate(view)
-        if camera is not None:
-            refined.append((best_value, camera))
-    refined.sort(key=lambda r: r[0])
+        return candidate(view)
+
+    best = [index for value, index in itertools.takewhile(lambda s: s[0] < 1.0, scored[: config.keep])]
+    views = parallel_frames(lambda j: refine_view(best[j]), len(best))
+    refined = sorted(((value, camera) for value, camera in views if camera is not None), key=lambda r: r[0])
 
     def pose_refined(camera: CameraCalibration) -> tuple[float, CameraCalibration]:
         model = CameraModel(camera)
@@ -297,7 +301,8 @@ def view_search(
         )
         return value, model.calibration(x)
 
-    candidates = sorted((pose_refined(camera) for _, camera in refined[: config.pose_keep]), key=lambda r: r[0])
-    start_loss, _ = pose_refined(start)
+    cameras = [camera for _, camera in refined[: config.pose_keep]] + [start]
+    *candidates, (start_loss, _) = parallel_frames(lambda j: pose_refined(cameras[j]), len(cameras))
+    candidates.sort(key=lambda r: r[0])
     replaced = bool(candidates) and candidates[0][0] < start_loss - config.min_gain
     return ViewSearchResult(start, start_loss, candidates, replaced)
