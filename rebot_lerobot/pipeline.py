@@ -128,9 +128,12 @@ def process_episode(
         extra = {}
         if config.keep_uncomposited:
             extra = {name: np.stack(list(f)) for name, f in episode.cameras.items() if name not in cameras}
-    twin = render_robot_twin(episode, cameras, config.tracking, plan)
     if config.background == "inpaint":
-        backgrounds = compute_backgrounds(episode, real, cameras, twin, config.cache_root / "backgrounds")
+        # The robot-only twin guides segmentation only: with every background cached it is not rendered.
+        backgrounds = compute_backgrounds(
+            episode, real, cameras, lambda: render_robot_twin(episode, cameras, config.tracking, plan),
+            config.cache_root / "backgrounds",
+        )  # fmt: skip
     else:
         backgrounds = real
     outcome.report = {"episode_id": episode.episode_id, "instruction": episode.instruction, "variants": []}

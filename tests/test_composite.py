@@ -53,3 +53,40 @@ def test_appearance_gain_maps_means() -> None:
     real = np.full((10, 10, 3), 100, dtype=np.uint8)
     mask = np.ones((10, 10), bool)
     np.testing.assert_allclose(appearance_gain(sim, mask, real, mask), [2.0, 2.0, 2.0])
+
+
+def _whole_frame_composite(background, sim_rgb, mask, shadow, config):  # type: ignore[no-untyped-def]
+    """The blend over every pixel (what composite_frame computes only where something changes)."""
+    import cv2
+
+    base = background.astype(np.float32)
+    if config.shadow_strength > 0 and shadow is not None:
+        image = np.zeros(mask.shape, dtype=np.float32)
+        center = (round(shadow.center_px[0]), round(shadow.center_px[1]))
+        axes = (max(1, round(shadow.axes_px[0])), max(1, round(shadow.axes_px[1])))
+        cv2.ellipse(image, center, axes, 0, 0, 360, 1.0, -1)
+        size = int(2 * np.ceil(2 * config.shadow_blur_px) + 1)
+        strength = shadow.strength * config.shadow_strength
+        base *= (1.0 - strength * cv2.GaussianBlur(image, (size, size), config.shadow_blur_px))[..., None]
+    alpha = soft_alpha(mask, config.feather_px)[..., None]
+    return np.clip(alpha * sim_rgb.astype(np.float32) + (1.0 - alpha) * base + 0.5, 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_boxed_composite_matches_a_whole_frame_blend(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    H, W = 120, 160
+    background = rng.integers(0, 256, (H, W, 3), dtype=np.uint8)
+    sim = rng.integers(0, 256, (H, W, 3), dtype=np.uint8)
+    mask = np.zeros((H, W), dtype=bool)
+    y, x, h, w = rng.integers(-10, H), rng.integers(-10, W), rng.integers(5, 60), rng.integers(5, 80)
+    mask[max(0, y) : y + h, max(0, x) : x + w] = True
+    mask[0, :5] = seed % 2 == 0  # touching the image border
+    shadow = ShadowBlob((float(rng.uniform(-20, W + 20)), float(rng.uniform(-20, H + 20))), (25.0, 12.0), 0.8)
+    config = CompositeConfig(shadow_strength=0.7, feather_px=1.0)
+    out = composite_frame(background, sim, mask, shadow, config)
+    reference = _whole_frame_composite(background, sim, mask, shadow, config)
+    # OpenCV's blur of a box and of the whole frame can round the last bit differently: one level at most.
+    assert np.abs(out.astype(int) - reference).max() <= 1
+    assert (out != reference).mean() < 0.01
+    assert np.array_equal(composite_frame(background, sim, np.zeros((H, W), dtype=bool)), background)

@@ -73,6 +73,16 @@ def test_end_to_end_with_report(sample: Path, tmp_path: Path) -> None:
     assert sum(o.stage_seconds.get("variant replay", 0) for o in summary.outcomes) == pytest.approx(
         stages["variant replay"]
     )
+    # Again with the first run's cache: backgrounds are read, so the twin that guides their segmentation
+    # is not rendered, and the frames are the same.
+    again = run(config(sample, tmp_path / "again", objects=["green_cube", "box:0.3x0.3x0.3"], per_episode=2,
+                       background_cache=str(out) + ".rebot-cache"), progress=False)  # fmt: skip
+    assert again.synthesized == 2
+    assert not {"twin render", "segmentation", "inpainting"} & {k for k, v in again.stage_seconds.items() if v > 0}
+    for index in range(2):
+        first_frames = np.stack(list(synthetic.load(index).cameras["image_0"]))
+        np.testing.assert_array_equal(np.stack(list(LeRobotSource(tmp_path / "again").load(index).cameras["image_0"])),
+                                      first_frames)  # fmt: skip
 
 
 def test_an_unknown_object_fails_before_any_work(sample: Path, tmp_path: Path) -> None:

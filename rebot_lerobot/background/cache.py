@@ -15,6 +15,7 @@ import json
 import os
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -175,7 +176,11 @@ class BackgroundStage:
         return {"segmenter": self.segmenter.params(), "inpainter": self.inpainter.params()}
 
     def run(
-        self, frames: VideoLike, episode: str = "?", camera: str = "?", hints: SegmentHints | None = None
+        self,
+        frames: VideoLike,
+        episode: str = "?",
+        camera: str = "?",
+        hints: SegmentHints | Callable[[], SegmentHints] | None = None,
     ) -> CachedBackground:
         """The background of ``frames``, from the cache when present.
 
@@ -183,7 +188,9 @@ class BackgroundStage:
             frames: ``(T, H, W, 3)`` uint8 RGB frames of one camera of one episode.
             episode: Episode id (cache key).
             camera: Camera key (cache key).
-            hints: Segmentation hints. They are not part of the key: pass the same hints for one episode.
+            hints: Segmentation hints, or a function that makes them (called only when the background
+                is computed: a cached one needs no twin rendered). They are not part of the key: pass
+                the same hints for one episode.
 
         Returns:
             Background, masks and metadata (``meta["timings"]`` in seconds).
@@ -192,6 +199,8 @@ class BackgroundStage:
         if self.cache is not None and self.cache.has(key):
             return self.cache.read(key)
         video = as_video(frames)
+        if callable(hints):
+            hints = hints()
         start = time.perf_counter()
         with stage("segmentation"):
             masks = self.segmenter.segment(video, hints)

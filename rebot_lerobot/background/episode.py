@@ -7,6 +7,8 @@ shows the robot of state ``t + offset``), so masks and tracks are read at video 
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -73,7 +75,7 @@ def compute_backgrounds(
     episode: Episode,
     real: dict[str, np.ndarray],
     cameras: dict[str, CameraCalibration],
-    twin: TwinRender,
+    twin: TwinRender | Callable[[], TwinRender],
     cache_dir: Path | None,
 ) -> dict[str, np.ndarray]:
     """The real background per camera (robot and original object removed), cached per episode.
@@ -82,15 +84,19 @@ def compute_backgrounds(
         episode: The source episode (its id keys the cache).
         real: Camera -> ``(T, H, W, 3)`` uint8 real frames.
         cameras: Camera -> calibration at the frames' size.
-        twin: The robot-only twin (:func:`~rebot_lerobot.replay.twin_render.render_robot_twin`).
+        twin: The robot-only twin (:func:`~rebot_lerobot.replay.twin_render.render_robot_twin`), or a
+            function that renders it: called once, and only when a background is not in the cache.
         cache_dir: Background cache folder, or None for no cache.
 
     Returns:
         Camera -> ``(T, H, W, 3)`` uint8 background.
     """
     stage = BackgroundStage(segmenter=TwinGuidedSegmenter(), cache=BackgroundCache(cache_dir) if cache_dir else None)
+    rendered = functools.cache(twin) if callable(twin) else (lambda: twin)
     return {
-        name: stage.run(frames, episode.episode_id, name, background_hints(cameras[name], twin, name)).background
+        name: stage.run(
+            frames, episode.episode_id, name, lambda name=name: background_hints(cameras[name], rendered(), name)
+        ).background
         for name, frames in real.items()
     }
 

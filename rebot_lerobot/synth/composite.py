@@ -66,14 +66,43 @@ class ShadowBlob:
 def contact_shadow(shape: tuple[int, int], blob: ShadowBlob, blur_px: float) -> np.ndarray:
     """``(H, W)`` float32 multiplicative shading (1 = unchanged) for a shadow blob."""
     shading = np.ones(shape, dtype=np.float32)
+    x0, y0, x1, y1 = _shadow_box(shape, blob, blur_px)
+    if x1 > x0 and y1 > y0:
+        shading[y0:y1, x0:x1] = _shadow_patch(blob, blur_px, x0, y0, x1, y1)
+    return shading
+
+
+def _kernel_size(sigma_px: float) -> int:
+    """Side of the Gaussian kernels here: the blur reaches ``size // 2`` pixels."""
+    return int(2 * np.ceil(2 * sigma_px) + 1)
+
+
+def _shadow_box(shape: tuple[int, int], blob: ShadowBlob, blur_px: float) -> tuple[int, int, int, int]:
+    """``(x0, y0, x1, y1)`` pixels the shadow darkens at all: the ellipse's box grown by the blur's reach,
+    clipped to the image (empty for no shadow)."""
     if blob.strength <= 0:
-        return shading
-    image = np.zeros(shape, dtype=np.float32)
+        return 0, 0, 0, 0
+    (u, v), (a, b) = _ellipse(blob)
+    reach = _kernel_size(blur_px) // 2 + 1
+    x0, y0 = max(0, u - a - reach), max(0, v - b - reach)
+    x1, y1 = min(shape[1], u + a + reach + 1), min(shape[0], v + b + reach + 1)
+    return x0, y0, max(x0, x1), max(y0, y1)
+
+
+def _ellipse(blob: ShadowBlob) -> tuple[tuple[int, int], tuple[int, int]]:
     center = (round(blob.center_px[0]), round(blob.center_px[1]))
     axes = (max(1, round(blob.axes_px[0])), max(1, round(blob.axes_px[1])))
-    cv2.ellipse(image, center, axes, 0, 0, 360, 1.0, -1)
-    size = int(2 * np.ceil(2 * blur_px) + 1)
-    return shading - blob.strength * cv2.GaussianBlur(image, (size, size), blur_px)
+    return center, axes
+
+
+def _shadow_patch(blob: ShadowBlob, blur_px: float, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
+    """The shading of the box ``(x0, y0, x1, y1)`` (from :func:`_shadow_box`): the blurred ellipse is
+    zero beyond the box, so blurring the box alone (its border reflects zeros) gives the full image's values."""
+    image = np.zeros((y1 - y0, x1 - x0), dtype=np.float32)
+    (u, v), axes = _ellipse(blob)
+    cv2.ellipse(image, (u - x0, v - y0), axes, 0, 0, 360, 1.0, -1)
+    size = _kernel_size(blur_px)
+    return np.float32(1.0) - blob.strength * cv2.GaussianBlur(image, (size, size), blur_px)
 
 
 def appearance_gain(
@@ -109,13 +138,33 @@ def composite_frame(
     config = config or CompositeConfig()
     if background.shape != sim_rgb.shape:
         raise ValueError(f"background {background.shape} and sim layer {sim_rgb.shape} differ in size")
-    base = background.astype(np.float32)
-    if config.shadow_strength > 0 and shadow is not None:
-        scaled = ShadowBlob(shadow.center_px, shadow.axes_px, shadow.strength * config.shadow_strength)
-        base *= contact_shadow(background.shape[:2], scaled, config.shadow_blur_px)[..., None]
-    layer = sim_rgb.astype(np.float32)
+    # Only a box changes: the layer's pixels and its soft edge, and the shadow. Elsewhere the alpha is 0
+    # and the shading 1, so the frame is the background (the same bytes as blending the whole frame).
+    H, W = layer_mask.shape
+    shaded = config.shadow_strength > 0 and shadow is not None
+    scaled = ShadowBlob(shadow.center_px, shadow.axes_px, shadow.strength * config.shadow_strength) if shaded else None
+    boxes = [_shadow_box((H, W), scaled, config.shadow_blur_px)] if scaled is not None else []
+    rows, cols = np.flatnonzero(layer_mask.any(axis=1)), np.flatnonzero(layer_mask.any(axis=0))
+    if len(rows):
+        reach = _kernel_size(config.feather_px) // 2 + 1 if config.feather_px > 0 else 0
+        boxes.append((max(0, cols[0] - reach), max(0, rows[0] - reach),
+                      min(W, cols[-1] + reach + 1), min(H, rows[-1] + reach + 1)))  # fmt: skip
+    boxes = [b for b in boxes if b[2] > b[0] and b[3] > b[1]]
+    out = background.copy()
+    if not boxes:
+        return out
+    x0, y0 = min(b[0] for b in boxes), min(b[1] for b in boxes)
+    x1, y1 = max(b[2] for b in boxes), max(b[3] for b in boxes)
+    base = background[y0:y1, x0:x1].astype(np.float32)
+    if scaled is not None:
+        sx0, sy0, sx1, sy1 = _shadow_box((H, W), scaled, config.shadow_blur_px)
+        if sx1 > sx0 and sy1 > sy0:
+            patch = _shadow_patch(scaled, config.shadow_blur_px, sx0, sy0, sx1, sy1)
+            base[sy0 - y0 : sy1 - y0, sx0 - x0 : sx1 - x0] *= patch[..., None]
+    layer = sim_rgb[y0:y1, x0:x1].astype(np.float32)
     if config.colour_gain is not None:
         layer *= np.asarray(config.colour_gain, dtype=np.float32)
-    alpha = soft_alpha(layer_mask, config.feather_px)[..., None]
-    out = alpha * layer + (1.0 - alpha) * base
-    return np.clip(out + 0.5, 0, 255).astype(np.uint8)
+    alpha = soft_alpha(layer_mask[y0:y1, x0:x1], config.feather_px)[..., None]
+    blended = alpha * layer + (1.0 - alpha) * base
+    out[y0:y1, x0:x1] = np.clip(blended + 0.5, 0, 255).astype(np.uint8)
+    return out

@@ -207,7 +207,7 @@ class Scene:
             and int(model.jnt_bodyid[j]) in self.robot_body_ids
             and int(model.jnt_type[j]) in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
         ]
-        self._renderers: dict[tuple[str, str], mujoco.Renderer] = {}
+        self._renderers: dict[str, mujoco.Renderer] = {}
         self.reset()
 
     def _geom_labels(self) -> np.ndarray:
@@ -285,21 +285,18 @@ class Scene:
 
     # -- rendering ------------------------------------------------------------------------------
 
-    def _renderer(self, camera: str, kind: str) -> mujoco.Renderer:
-        key = (camera, kind)
-        if key not in self._renderers:
+    def _renderer(self, camera: str) -> mujoco.Renderer:
+        """The camera's one renderer (each costs a GL context, ~0.15 s on a CPU; colour, segmentation and
+        depth passes switch its mode)."""
+        if camera not in self._renderers:
             calibration = self.config.cameras[camera]
             renderer = mujoco.Renderer(self.model, calibration.height, calibration.width)
             flags = renderer.scene.flags
             flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
             flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
             flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = False
-            if kind == "segmentation":
-                renderer.enable_segmentation_rendering()
-            elif kind == "depth":
-                renderer.enable_depth_rendering()
-            self._renderers[key] = renderer
-        return self._renderers[key]
+            self._renderers[camera] = renderer
+        return self._renderers[camera]
 
     def render(
         self,
@@ -329,22 +326,28 @@ class Scene:
         cam = f"cam/{camera}"
         data = self.data if data is None else data
         out = {}
+        renderer = self._renderer(camera)
         if rgb:
-            rgb_renderer = self._renderer(camera, "rgb")
-            rgb_renderer.update_scene(data, camera=cam, scene_option=option)
-            out["rgb"] = rgb_renderer.render().copy()
-        seg_renderer = self._renderer(camera, "segmentation")
-        seg_renderer.update_scene(data, camera=cam)
-        seg = seg_renderer.render()
+            renderer.update_scene(data, camera=cam, scene_option=option)
+            out["rgb"] = renderer.render().copy()
+        renderer.enable_segmentation_rendering()
+        try:
+            renderer.update_scene(data, camera=cam)
+            seg = renderer.render()
+        finally:
+            renderer.disable_segmentation_rendering()
         geom_ids = np.where(seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 0], -1)
         labels = np.where(geom_ids >= 0, self._geom_label[np.clip(geom_ids, 0, None)], 0)
         out["robot_mask"] = labels == 1
         out["object_mask"] = labels == 2
         out["container_mask"] = labels == 3
         if depth:
-            depth_renderer = self._renderer(camera, "depth")
-            depth_renderer.update_scene(data, camera=cam)
-            out["depth"] = depth_renderer.render().astype(np.float32)
+            renderer.enable_depth_rendering()
+            try:
+                renderer.update_scene(data, camera=cam)
+                out["depth"] = renderer.render().astype(np.float32)
+            finally:
+                renderer.disable_depth_rendering()
         return out
 
     def close(self) -> None:
