@@ -28,6 +28,7 @@ from rebot_lerobot.calibrate.track import refine_robot_region, unobservable_mask
 from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.episode import Episode
 from rebot_lerobot.replay.controller import track_states
+from rebot_lerobot.twin.scene import Scene, SceneConfig
 
 
 def measure_quality(
@@ -54,16 +55,22 @@ def measure_quality(
     robot_type = twin.robot_type
     twin_masks, initial_masks, posed_all, posed_initial = [], [], [], []
     observable: list[np.ndarray] = []
-    for d in data:
-        frames = np.arange(len(d.frames))
-        posed = posed_at(twin.fine, d, frames, shift)
-        posed_all.append(posed)
-        posed_initial.append(posed_at(twin.fine, d, frames, 0.0))
-        qpos = interpolate_rows(d.qpos, d.frames + shift)
-        gripper = interpolate_rows(d.gripper[:, None], d.frames + shift)[:, 0]
-        masks = render_robot_masks(robot_type, calibration, qpos, gripper, twin.fine)
-        twin_masks.append(masks)
-        initial_masks.append(render_robot_masks(robot_type, initial, d.qpos[d.frames], d.gripper[d.frames], twin.fine))
+    # One scene and one renderer for both cameras (a renderer costs a GL context).
+    scene = Scene(SceneConfig(robot_type, {"final": calibration, "initial": initial}, table_height_m=-10.0))
+    try:
+        for d in data:
+            frames = np.arange(len(d.frames))
+            posed_all.append(posed_at(twin.fine, d, frames, shift))
+            posed_initial.append(posed_at(twin.fine, d, frames, 0.0))
+            qpos = interpolate_rows(d.qpos, d.frames + shift)
+            gripper = interpolate_rows(d.gripper[:, None], d.frames + shift)[:, 0]
+            twin_masks.append(render_robot_masks(scene, calibration, qpos, gripper, twin.fine, "final"))
+            initial_masks.append(
+                render_robot_masks(scene, initial, d.qpos[d.frames], d.gripper[d.frames], twin.fine, "initial")
+            )
+    finally:
+        scene.close()
+    for d, masks in zip(data, twin_masks, strict=True):
         update_region(d, masks, robot_type, config)
         if refines(config, robot_type):
             d.region = refine_robot_region(

@@ -402,23 +402,27 @@ def render_robot(
     gripper: np.ndarray,
     silhouette: RobotSilhouette | None = None,
     rgb: bool = False,
+    camera_name: str = "calib",
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """Exact robot masks ``(T, H, W)`` bool from MuJoCo's segmentation pass (and RGB) for one calibration.
 
     Args:
         scene_or_type: A robot type (a scene with this camera is built and closed) or a scene whose
-            config holds ``camera`` as ``"calib"``.
+            config holds ``camera`` as ``camera_name``.
         camera: The calibration to render.
         arm_qpos: ``(T, J)`` arm joints (rad).
         gripper: ``(T,)`` closures; finger joints are set as :class:`RobotSilhouette` poses them.
         silhouette: Reused for its finger table when given.
         rgb: Also return the ``(T, H, W, 3)`` uint8 renders (table hidden).
+        camera_name: The camera's name in a given scene.
 
     Returns:
         Masks, and the renders or None.
     """
     own = isinstance(scene_or_type, str)
-    scene = Scene(SceneConfig(scene_or_type, {"calib": camera}, table_height_m=-10.0)) if own else scene_or_type
+    if own:
+        camera_name = "calib"
+    scene = Scene(SceneConfig(scene_or_type, {camera_name: camera}, table_height_m=-10.0)) if own else scene_or_type
     try:
         finger_adr, finger_values = silhouette._finger_table if silhouette is not None else _finger_table(scene)
         masks = np.zeros((len(arm_qpos), camera.height, camera.width), dtype=bool)
@@ -429,7 +433,7 @@ def render_robot(
                 scene.data.qpos[finger_adr] = finger_qpos(finger_values, gripper[t])
             scene.data.qpos[scene.arm_qpos_adr] = arm_qpos[t]
             mujoco.mj_forward(scene.model, scene.data)
-            layer = scene.render("calib", hide_table=True, rgb=images is not None)  # masks only: one pass
+            layer = scene.render(camera_name, hide_table=True, rgb=images is not None)  # masks only: one pass
             masks[t] = layer["robot_mask"]
             if images is not None:
                 images[t] = layer["rgb"]
@@ -445,6 +449,7 @@ def render_robot_masks(
     arm_qpos: np.ndarray,
     gripper: np.ndarray,
     silhouette: RobotSilhouette | None = None,
+    camera_name: str = "calib",
 ) -> np.ndarray:
     """Exact robot masks ``(T, H, W)`` bool of :func:`render_robot`."""
-    return render_robot(scene_or_type, camera, arm_qpos, gripper, silhouette)[0]
+    return render_robot(scene_or_type, camera, arm_qpos, gripper, silhouette, camera_name=camera_name)[0]

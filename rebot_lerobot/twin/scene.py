@@ -200,6 +200,7 @@ class Scene:
             role: model.body(role).id for role in (OBJECT_BODY, CONTAINER_BODY) if _has_body(model, role)
         }
         self._geom_label = self._geom_labels()
+        self._pixel_label = np.r_[np.uint8(0), self._geom_label]  # index: geom id + 1, 0 = none
         self._robot_limited_joints = [
             j
             for j in range(model.njnt)
@@ -207,7 +208,7 @@ class Scene:
             and int(model.jnt_bodyid[j]) in self.robot_body_ids
             and int(model.jnt_type[j]) in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
         ]
-        self._renderers: dict[str, mujoco.Renderer] = {}
+        self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
         self.reset()
 
     def _geom_labels(self) -> np.ndarray:
@@ -286,17 +287,18 @@ class Scene:
     # -- rendering ------------------------------------------------------------------------------
 
     def _renderer(self, camera: str) -> mujoco.Renderer:
-        """The camera's one renderer (each costs a GL context, ~0.15 s on a CPU; colour, segmentation and
-        depth passes switch its mode)."""
-        if camera not in self._renderers:
-            calibration = self.config.cameras[camera]
-            renderer = mujoco.Renderer(self.model, calibration.height, calibration.width)
+        """The renderer of the camera's image size: one per size (each costs a GL context, ~0.15-0.2 s on
+        a CPU), shared by cameras of that size; colour, segmentation and depth passes switch its mode."""
+        calibration = self.config.cameras[camera]
+        size = (calibration.height, calibration.width)
+        if size not in self._renderers:
+            renderer = mujoco.Renderer(self.model, *size)
             flags = renderer.scene.flags
             flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
             flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
             flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = False
-            self._renderers[camera] = renderer
-        return self._renderers[camera]
+            self._renderers[size] = renderer
+        return self._renderers[size]
 
     def render(
         self,
@@ -336,8 +338,8 @@ class Scene:
             seg = renderer.render()
         finally:
             renderer.disable_segmentation_rendering()
-        geom_ids = np.where(seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 0], -1)
-        labels = np.where(geom_ids >= 0, self._geom_label[np.clip(geom_ids, 0, None)], 0)
+        # Label lookup with 0 for "no geom" in front (a third of the time of masking ids then labels).
+        labels = self._pixel_label[np.where(seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 0] + 1, 0)]
         out["robot_mask"] = labels == 1
         out["object_mask"] = labels == 2
         out["container_mask"] = labels == 3
