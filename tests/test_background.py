@@ -451,3 +451,25 @@ def test_cli_on_a_dataset_is_guided_by_the_twin(tmp_path: Path) -> None:
     )
     assert masks.shape == robot.shape
     assert masks[robot].mean() > 0.99  # every rendered robot pixel is removed
+
+
+def test_the_weighted_mode_is_the_densest_cluster() -> None:
+    """Against a direct numpy statement of the rule: each sample's score is the weight within the radius."""
+    from rebot_lerobot.background.moving import weighted_mode
+
+    rng = np.random.default_rng(5)
+    count, pixels, radius = 12, 300, 6.0
+    samples = rng.normal(50, 3, (count, pixels, 3)).astype(np.float32)
+    samples[: count // 3] += 40  # a third of the samples elsewhere (the robot passing)
+    weights = (rng.uniform(size=(count, pixels)) * (rng.uniform(size=(count, pixels)) > 0.2)).astype(np.float32)
+    weights[:, 0] = 0  # a pixel no sample shows
+    members, has_any = weighted_mode(samples, weights, radius)
+    d2 = np.square(samples[:, None] - samples[None, :]).sum(axis=-1)  # (N, N, P)
+    near = d2 < np.float32(radius**2)
+    score = np.where(weights > 0, (near * weights[None]).sum(axis=1), -1.0)
+    best = score.argmax(axis=0)
+    expected = np.where(near[best, :, np.arange(pixels)].T, weights, 0.0)
+    assert not has_any[0] and has_any[1:].all()
+    np.testing.assert_allclose(members, expected, atol=1e-6)
+    # The background cluster (two thirds of the samples) wins where its weight does.
+    assert (members[count // 3 :].sum(axis=0) > members[: count // 3].sum(axis=0)).mean() > 0.8

@@ -327,7 +327,10 @@ class TemporalInpainter:
         """Frames ``(N, H, W, 3)`` mapped to the plate exposure by inverting their gains ``(N, 3, 2)``."""
         gain = gains[:, None, None, :, 0].astype(np.float32)
         offset = gains[:, None, None, :, 1].astype(np.float32)
-        return np.clip((frames.astype(np.float32) - offset) / np.maximum(gain, 1e-3), 0.0, 4095.0)
+        out = frames.astype(np.float32)  # in place from here: frames are large, temporaries cost more
+        out -= offset
+        out /= np.maximum(gain, 1e-3)
+        return np.clip(out, 0.0, 4095.0, out=out)
 
     def _inpaint_static(self, video: np.ndarray, masks: np.ndarray) -> InpaintResult:
         T, H, W = masks.shape

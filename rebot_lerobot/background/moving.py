@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import cv2
+import numba
 import numpy as np
 
 from rebot_lerobot.background.arrays import (
@@ -33,49 +34,68 @@ from rebot_lerobot.background.masks import (
     temporal_close,
 )
 from rebot_lerobot.background.segment import SegmentHints
+from rebot_lerobot.threads import split_in_two
 
 # --------------------------------------------------------------------------------------------------
 # Background model
 # --------------------------------------------------------------------------------------------------
 
 
-def weighted_mode(
-    samples: np.ndarray, weights: np.ndarray, radius: float, chunk: int = 2048
-) -> tuple[np.ndarray, np.ndarray]:
+def weighted_mode(samples: np.ndarray, weights: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
     """Per-pixel mode of ``N`` samples: the densest cluster, not the median.
 
     For each pixel, every sample with weight > 0 scores the summed weight of the samples within
     ``radius`` of it; the best-scoring sample's neighbours form the mode cluster. Unlike the median this
     stays on the background when the robot covers a pixel in more than half of the frames but with a
-    changing appearance (different links, shadows, motion blur).
+    changing appearance (different links, shadows, motion blur). Compiled, on two threads.
 
     Args:
         samples: ``(N, P, C)`` float32 feature per sample and pixel (Lab colour).
         weights: ``(N, P)`` float32 sample weights (0 = unusable, e.g. masked).
         radius: Cluster radius in feature units (Lab ΔE).
-        chunk: Pixels per vectorised block (memory ~ ``N * N * chunk * 4`` bytes).
 
     Returns:
         ``(members, has_any)``: ``(N, P)`` float32 weights of the samples in each pixel's mode cluster
         (zero outside it) and ``(P,)`` bool, ``False`` where no sample had weight.
     """
     count, pixels, _ = samples.shape
-    members = np.zeros((count, pixels), dtype=np.float32)
-    r2 = float(radius) ** 2
-    for start in range(0, pixels, chunk):
-        x = samples[:, start : start + chunk]
-        w = weights[:, start : start + chunk]
-        d2 = np.zeros((count, count, x.shape[1]), dtype=np.float32)
-        for c in range(x.shape[2]):  # per channel keeps the temporary at N * N * chunk
-            d2 += np.square(x[:, None, :, c] - x[None, :, :, c])
-        near = d2 < r2
-        score = np.einsum("ijp,jp->ip", near.astype(np.float32), w)
-        score[w <= 0] = -1.0
-        best = score.argmax(axis=0)
-        in_cluster = near[best, :, np.arange(x.shape[1])].T  # (N, p): within radius of the best sample
-        members[:, start : start + chunk] = np.where(in_cluster, w, 0.0)
+    by_pixel = np.ascontiguousarray(np.asarray(samples, dtype=np.float32).transpose(1, 0, 2))
+    weights_by_pixel = np.ascontiguousarray(np.asarray(weights, dtype=np.float32).T)
+    members = np.zeros((pixels, count), dtype=np.float32)
+    r2 = np.float32(float(radius) ** 2)
+    split_in_two(lambda start, stop: _mode_members(by_pixel, weights_by_pixel, r2, members, start, stop), pixels)
     has_any = (weights > 0).any(axis=0)
-    return members, has_any
+    return np.ascontiguousarray(members.T), has_any
+
+
+@numba.njit(cache=True, nogil=True)
+def _mode_members(
+    samples: np.ndarray, weights: np.ndarray, r2: np.float32, members: np.ndarray, start: int, stop: int
+) -> None:
+    """:func:`weighted_mode` of pixels ``start .. stop``: ``samples`` ``(P, N, C)``, ``weights`` and
+    ``members`` ``(P, N)``. Ties go to the first sample, as ``argmax``."""
+    count, channels = samples.shape[1], samples.shape[2]
+    for p in range(start, stop):
+        best, best_score = 0, np.float32(-np.inf)
+        for i in range(count):
+            score = np.float32(-1.0)
+            if weights[p, i] > 0:
+                score = np.float32(0.0)
+                for j in range(count):
+                    d2 = np.float32(0.0)
+                    for c in range(channels):
+                        diff = samples[p, i, c] - samples[p, j, c]
+                        d2 += diff * diff
+                    if d2 < r2:
+                        score += weights[p, j]
+            if score > best_score:
+                best, best_score = i, score
+        for j in range(count):
+            d2 = np.float32(0.0)
+            for c in range(channels):
+                diff = samples[p, best, c] - samples[p, j, c]
+                d2 += diff * diff
+            members[p, j] = weights[p, j] if d2 < r2 else np.float32(0.0)
 
 
 @dataclass

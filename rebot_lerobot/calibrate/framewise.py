@@ -1,10 +1,6 @@
-"""Per-frame helpers of the evidence: frame subsets, a dilation computed only where a mask is, work on two threads."""
+"""Per-frame helpers of the evidence: frame subsets, image sizes, a dilation computed only where a mask is."""
 
 from __future__ import annotations
-
-import os
-from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 
 import cv2
 import numpy as np
@@ -38,38 +34,3 @@ def dilate_sparse(mask: np.ndarray, kernel: np.ndarray) -> np.ndarray:
     x0, x1 = max(0, cols[0] - rx), min(mask.shape[1], cols[-1] + rx + 1)
     out[y0:y1, x0:x1] = cv2.dilate(mask[y0:y1, x0:x1].astype(np.uint8), kernel) > 0
     return out
-
-
-def parallel_frames[R](work: Callable[[int], R], count: int) -> list[R]:
-    """``[work(t) for t in range(count)]`` on up to two threads (OpenCV releases the GIL; order kept)."""
-    workers = min(2, os.cpu_count() or 1, count)
-    if workers <= 1:
-        return [work(t) for t in range(count)]
-    with ThreadPoolExecutor(workers) as pool:
-        return list(pool.map(work, range(count)))
-
-
-_HELPER: tuple[int, ThreadPoolExecutor] | None = None  # (process id, pool): a forked worker makes its own
-
-
-def _helper_thread() -> ThreadPoolExecutor:
-    global _HELPER
-    if _HELPER is None or _HELPER[0] != os.getpid():
-        _HELPER = (os.getpid(), ThreadPoolExecutor(1, thread_name_prefix="rebot-split"))
-    return _HELPER[1]
-
-
-def split_in_two(work: Callable[[int, int], None], count: int) -> None:
-    """``work(start, stop)`` over ``range(count)`` in two halves at once, the second on a helper thread
-    kept for the process (the loss calls this thousands of times: a pool per call would cost more than
-    the work). ``work`` must release the GIL (numba ``nogil``, OpenCV) for this to gain. One call when
-    the machine has one core or ``count < 2``."""
-    if count < 2 or (os.cpu_count() or 1) < 2:
-        work(0, count)
-        return
-    half = count // 2
-    second = _helper_thread().submit(work, half, count)
-    try:
-        work(0, half)
-    finally:
-        second.result()

@@ -5,10 +5,11 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from rebot_lerobot.calibrate.framewise import level_size, split_in_two
+from rebot_lerobot.calibrate.framewise import level_size
 from rebot_lerobot.calibrate.pnp import CameraModel, nelder_mead, orbit_basis
 from rebot_lerobot.calibrate.raster import accumulate_rows, empty_canvases, fill_frames, iou_totals, project_pieces
 from rebot_lerobot.calibrate.silhouette import MIN_DEPTH_M, PosedRobot
+from rebot_lerobot.threads import split_in_two
 
 
 class SilhouetteLoss:

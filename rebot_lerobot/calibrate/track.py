@@ -28,8 +28,9 @@ import cv2
 import numba
 import numpy as np
 
-from rebot_lerobot.calibrate.framewise import dilate_sparse, level_size, parallel_frames, split_in_two
+from rebot_lerobot.calibrate.framewise import dilate_sparse, level_size
 from rebot_lerobot.errors import RebotError
+from rebot_lerobot.threads import parallel_frames, split_in_two
 
 
 class CalibrationError(RebotError, ValueError):

@@ -27,11 +27,12 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from rebot_lerobot.calibrate.framewise import evenly_spaced, level_size, parallel_frames
+from rebot_lerobot.calibrate.framewise import evenly_spaced, level_size
 from rebot_lerobot.calibrate.loss import SilhouetteLoss, refine_camera, simplex_steps
 from rebot_lerobot.calibrate.pnp import NUM_PARAMS, POSE, CameraModel, nelder_mead, rotation_matrix
 from rebot_lerobot.calibrate.silhouette import PosedRobot, rasterize
 from rebot_lerobot.camera import CameraCalibration
+from rebot_lerobot.threads import parallel_frames
 
 
 @dataclass

@@ -1,4 +1,4 @@
-"""Per-frame helpers: the two-thread split every compiled kernel of the registration runs on."""
+"""Two threads in one process: the split the compiled kernels run on, and the per-frame map."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import threading
 
 import pytest
 
-from rebot_lerobot.calibrate.framewise import evenly_spaced, split_in_two
+from rebot_lerobot.threads import parallel_frames, split_in_two
 
 
 @pytest.mark.parametrize("count", [0, 1, 2, 7, 100])
@@ -37,8 +37,6 @@ def test_an_error_in_either_half_reaches_the_caller() -> None:
     split_in_two(lambda start, stop: None, 10)  # the helper thread still works
 
 
-def test_evenly_spaced_keeps_the_ends() -> None:
-    import numpy as np
-
-    picked = evenly_spaced(np.arange(10), 4)
-    assert picked[0] == 0 and picked[-1] == 9 and len(picked) == 4
+def test_the_frame_map_keeps_the_order() -> None:
+    assert parallel_frames(lambda t: t * t, 9) == [t * t for t in range(9)]
+    assert parallel_frames(lambda t: t, 0) == []
