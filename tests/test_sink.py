@@ -154,3 +154,18 @@ def test_full_disk_gives_clear_error_and_no_dataset(bridge_samples: Path, tmp_pa
         assert not is_lerobot_dataset(out)
     finally:
         subprocess.run(["umount", str(disk)], check=False)
+
+
+def test_writing_prints_no_encoder_summary(
+    bridge_samples: Path, tmp_path: Path, capfd: pytest.CaptureFixture[str]
+) -> None:
+    import av
+
+    source = SamplesSource(bridge_samples)
+    sink = LeRobotSink(tmp_path / "ds", video=VideoSettings("h264"))
+    av.logging.restore_default_callback()  # FFmpeg's own printer, as lerobot leaves it
+    capfd.readouterr()
+    sink.write(source.load(source.episode_indices()[0]), 0)
+    printed = capfd.readouterr()
+    # libx264 closes each video with a dozen "[libx264 @ 0x...] frame I:..." lines at INFO level
+    assert "libx264" not in printed.err, printed.err[-300:]

@@ -150,8 +150,7 @@ def moving_foreground(
     grow = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7))
 
     def segment(t: int) -> np.ndarray:
-        frame = _match_exposure(lab[t], background, ~masks[t])
-        delta = np.sqrt(np.square(frame - background).sum(axis=-1))
+        delta = _exposure_matched_delta(lab[t], background, ~masks[t])
         mask = _hysteresis(delta, config.low_threshold, config.high_threshold)
         mask = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, close) > 0
         mask = _fill_holes(mask, int(config.max_hole_fraction * area))
@@ -204,25 +203,53 @@ def _masked_median_rows(
                 out[y, x, c] = fallback[y, x, c] if n == 0 else half * (sorted_[(n - 1) // 2] + sorted_[n // 2])
 
 
-def _match_exposure(frame: np.ndarray, background: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """``frame`` (Lab) with L* mapped affinely and a*, b* shifted to the background on ``valid`` pixels."""
+def _exposure_matched_delta(frame: np.ndarray, background: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """``(h, w)`` float32 ΔE (CIE76) of ``frame`` (Lab) to the background after the frame's exposure is
+    matched to it on ``valid`` pixels: L* mapped affinely, a* and b* shifted (fitted on the pixels that
+    already agree: the moving robot is not exposure)."""
     ys, xs = np.nonzero(valid)
-    if len(ys) < 100:
-        return frame
-    step = max(1, len(ys) // 6000)
-    ys, xs = ys[::step], xs[::step]
-    f, g = frame[ys, xs], background[ys, xs]
-    # Robust: fit on the pixels that already agree (the moving robot is not exposure).
-    close = np.sqrt(np.square(f - g).sum(axis=1)) < 20.0
-    if close.sum() < 50:
-        return frame
-    f, g = f[close], g[close]
-    A = np.stack([f[:, 0], np.ones(len(f))], axis=1)
-    gain, offset = np.linalg.lstsq(A, g[:, 0], rcond=None)[0]
-    out = frame.copy()
-    out[..., 0] = frame[..., 0] * gain + offset
-    out[..., 1:] += (g[:, 1:] - f[:, 1:]).mean(axis=0)
-    return out
+    gain, offset, shift = 1.0, 0.0, np.zeros(2, dtype=np.float32)
+    matched = False
+    if len(ys) >= 100:
+        step = max(1, len(ys) // 6000)
+        ys, xs = ys[::step], xs[::step]
+        f, g = frame[ys, xs], background[ys, xs]
+        close = np.sqrt(np.square(f - g).sum(axis=1)) < 20.0
+        if close.sum() >= 50:
+            f, g = f[close], g[close]
+            A = np.stack([f[:, 0], np.ones(len(f))], axis=1)
+            gain, offset = np.linalg.lstsq(A, g[:, 0], rcond=None)[0]
+            shift = (g[:, 1:] - f[:, 1:]).mean(axis=0)
+            matched = True
+    delta = np.empty(frame.shape[:2], dtype=np.float32)
+    _delta_kernel(frame, background, float(gain), float(offset), shift.astype(np.float32), matched, delta)
+    return delta
+
+
+@numba.njit(cache=True, nogil=True)
+def _delta_kernel(
+    frame: np.ndarray,
+    background: np.ndarray,
+    gain: float,
+    offset: float,
+    shift: np.ndarray,
+    matched: bool,
+    delta: np.ndarray,
+) -> None:
+    """``delta`` = ΔE of the matched frame, in one pass (the arithmetic of the numpy expression it replaced:
+    L* in float64 rounded to float32, a* / b* shifted in float32, the squares summed in channel order)."""
+    h, w = delta.shape
+    for y in range(h):
+        for x in range(w):
+            lightness = frame[y, x, 0]
+            a, b = frame[y, x, 1], frame[y, x, 2]
+            if matched:
+                lightness = np.float32(np.float64(lightness) * gain + offset)
+                a, b = a + shift[0], b + shift[1]
+            d0 = lightness - background[y, x, 0]
+            d1 = a - background[y, x, 1]
+            d2 = b - background[y, x, 2]
+            delta[y, x] = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
 
 
 def _hysteresis(score: np.ndarray, low: float, high: float) -> np.ndarray:

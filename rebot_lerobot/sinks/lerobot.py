@@ -385,6 +385,10 @@ class LeRobotSink:
         spec = self._ensure_spec(episode)
         final = self.shard_dir(order)
         shard = self.shards_dir / f".{order:08d}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+        import av
+
+        # The streaming encoder closes each video with FFmpeg's INFO summary (libx264 prints a dozen lines).
+        av.logging.set_libav_level(av.logging.ERROR)
         try:
             dataset = LeRobotDataset.create(
                 repo_id=spec.repo_id,
@@ -430,6 +434,8 @@ class LeRobotSink:
         except BaseException:
             shutil.rmtree(shard, ignore_errors=True)
             raise
+        finally:
+            av.logging.set_libav_level(av.logging.INFO)  # FFmpeg's default
         return count
 
     @staticmethod
