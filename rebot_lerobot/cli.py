@@ -70,3 +70,30 @@ def quiet_libraries() -> None:
         from datasets.utils.logging import disable_progress_bar
 
         disable_progress_bar()  # datasets may already be imported, having read the variable earlier
+
+
+MALLOC_ARENAS = 2
+"""glibc heap arenas a process may make (``MALLOC_ARENA_MAX``; a user's own setting wins)."""
+
+
+def limit_malloc_arenas() -> None:
+    """Cap glibc's heap arenas for this process and the workers it starts.
+
+    glibc gives threads that allocate at once their own arenas (up to 8 per core), and freed frames
+    scattered over many arenas are not given back: a push's peak memory grew with its length (the
+    encoder's, the writer's and the kernels' threads each allocating frames). ``benchmarks/memory.py``,
+    1 worker, 1 / 4 / 16 episodes: 1334 / 1662 / 1847 MB uncapped; 1314 / 1599 / 1712 MB with this
+    call; 1334 / 1511 / 1600 MB with ``MALLOC_ARENA_MAX=2`` set before Python starts (glibc reads it at
+    start, so the arenas made while importing are capped too). Set in the environment (spawned workers
+    read it at start) and, for this already running process, through ``mallopt``; a no-op off glibc.
+    """
+    import ctypes
+    import os
+
+    os.environ.setdefault("MALLOC_ARENA_MAX", str(MALLOC_ARENAS))
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+    except OSError:
+        return
+    m_arena_max = -8  # <malloc.h>
+    libc.mallopt(m_arena_max, int(os.environ["MALLOC_ARENA_MAX"]))
