@@ -13,8 +13,10 @@ from lerobot.datasets import LeRobotDataset
 
 from rebot_lerobot.errors import EpisodeError, SinkError
 from rebot_lerobot.sinks.lerobot import (
+    DatasetSpec,
     LeRobotSink,
     VideoSettings,
+    episode_frames,
     is_lerobot_dataset,
     read_provenance,
     staging_dir_for,
@@ -169,3 +171,34 @@ def test_writing_prints_no_encoder_summary(
     printed = capfd.readouterr()
     # libx264 closes each video with a dozen "[libx264 @ 0x...] frame I:..." lines at INFO level
     assert "libx264" not in printed.err, printed.err[-300:]
+
+
+def test_streamed_frames_match_the_png_path(bridge_samples: Path, tmp_path: Path) -> None:
+    """The sink streams frames to the encoder; lerobot's default path writes PNGs and encodes them after.
+    Same encoder settings, same decoded frames."""
+    import av
+
+    source = SamplesSource(bridge_samples)
+    episode = source.load(source.episode_indices()[0])
+    sink = LeRobotSink(tmp_path / "streamed", video=FAST)
+    sink.write(episode, 0)
+    sink.finalize()
+    spec = DatasetSpec.from_episode(episode, "local/png")
+    png = LeRobotDataset.create(
+        repo_id="local/png", fps=spec.fps, root=tmp_path / "png", robot_type=spec.robot_type, use_videos=True,
+        features={k: {**v, "shape": tuple(v["shape"])} for k, v in spec.features.items()},
+        rgb_encoder=FAST.encoder(480),  # crf given: the size does not matter
+    )  # fmt: skip
+    for frame in episode_frames(episode, spec):
+        png.add_frame(frame)
+    png.save_episode()
+    png.finalize()
+
+    def decoded(root: Path) -> np.ndarray:
+        (video,) = sorted(root.rglob("*.mp4"))
+        with av.open(str(video)) as container:
+            return np.stack([f.to_ndarray(format="rgb24") for f in container.decode(video=0)])
+
+    streamed, written = decoded(tmp_path / "streamed"), decoded(tmp_path / "png")
+    assert len(streamed) == episode.length
+    np.testing.assert_array_equal(streamed, written)
