@@ -110,5 +110,8 @@ def fit_channel_affine(
 
 def rgb_to_lab(rgb: np.ndarray) -> np.ndarray:
     """CIE Lab (L in 0..100, a/b about -128..127) of RGB values in 0..255, any leading shape, float32."""
-    flat = np.clip(rgb.reshape(-1, 1, 3).astype(np.float32) / 255.0, 0.0, 1.0)
-    return cv2.cvtColor(flat, cv2.COLOR_RGB2Lab).reshape(rgb.shape).astype(np.float32)
+    flat = rgb.reshape(-1, 1, 3).astype(np.float32)
+    flat /= 255.0
+    if rgb.dtype != np.uint8:  # uint8 / 255 is in [0, 1] already
+        np.clip(flat, 0.0, 1.0, out=flat)
+    return cv2.cvtColor(flat, cv2.COLOR_RGB2Lab).reshape(rgb.shape)

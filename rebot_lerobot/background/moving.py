@@ -59,43 +59,44 @@ def weighted_mode(samples: np.ndarray, weights: np.ndarray, radius: float) -> tu
         (zero outside it) and ``(P,)`` bool, ``False`` where no sample had weight.
     """
     count, pixels, _ = samples.shape
-    by_pixel = np.ascontiguousarray(np.asarray(samples, dtype=np.float32).transpose(1, 0, 2))
-    weights_by_pixel = np.ascontiguousarray(np.asarray(weights, dtype=np.float32).T)
-    members = np.zeros((pixels, count), dtype=np.float32)
+    samples = np.ascontiguousarray(samples, dtype=np.float32)
+    weights = np.ascontiguousarray(weights, dtype=np.float32)
+    members = np.zeros((count, pixels), dtype=np.float32)
     r2 = np.float32(float(radius) ** 2)
-    split_in_two(lambda start, stop: _mode_members(by_pixel, weights_by_pixel, r2, members, start, stop), pixels)
+    split_in_two(lambda start, stop: _mode_members(samples, weights, r2, members, start, stop), pixels)
     has_any = (weights > 0).any(axis=0)
-    return np.ascontiguousarray(members.T), has_any
+    return members, has_any
 
 
 @numba.njit(cache=True, nogil=True)
 def _mode_members(
     samples: np.ndarray, weights: np.ndarray, r2: np.float32, members: np.ndarray, start: int, stop: int
 ) -> None:
-    """:func:`weighted_mode` of pixels ``start .. stop``: ``samples`` ``(P, N, C)``, ``weights`` and
-    ``members`` ``(P, N)``. Ties go to the first sample, as ``argmax``."""
-    count, channels = samples.shape[1], samples.shape[2]
+    """:func:`weighted_mode` of pixels ``start .. stop``: ``samples`` ``(N, P, C)``, ``weights`` and
+    ``members`` ``(N, P)`` (pixel by pixel: neighbouring pixels share cache lines, so no transpose).
+    Ties go to the first sample, as ``argmax``."""
+    count, channels = samples.shape[0], samples.shape[2]
     for p in range(start, stop):
         best, best_score = 0, np.float32(-np.inf)
         for i in range(count):
             score = np.float32(-1.0)
-            if weights[p, i] > 0:
+            if weights[i, p] > 0:
                 score = np.float32(0.0)
                 for j in range(count):
                     d2 = np.float32(0.0)
                     for c in range(channels):
-                        diff = samples[p, i, c] - samples[p, j, c]
+                        diff = samples[i, p, c] - samples[j, p, c]
                         d2 += diff * diff
                     if d2 < r2:
-                        score += weights[p, j]
+                        score += weights[j, p]
             if score > best_score:
                 best, best_score = i, score
         for j in range(count):
             d2 = np.float32(0.0)
             for c in range(channels):
-                diff = samples[p, best, c] - samples[p, j, c]
+                diff = samples[best, p, c] - samples[j, p, c]
                 d2 += diff * diff
-            members[p, j] = weights[p, j] if d2 < r2 else np.float32(0.0)
+            members[j, p] = weights[j, p] if d2 < r2 else np.float32(0.0)
 
 
 @dataclass
