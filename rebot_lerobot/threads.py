@@ -9,6 +9,7 @@ take more.
 from __future__ import annotations
 
 import os
+import threading
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 
@@ -23,12 +24,13 @@ def parallel_frames[R](work: Callable[[int], R], count: int) -> list[R]:
 
 
 _HELPER: tuple[int, ThreadPoolExecutor] | None = None  # (process id, pool): a forked worker makes its own
+_HELPER_NAME = "rebot-split"
 
 
 def _helper_thread() -> ThreadPoolExecutor:
     global _HELPER
     if _HELPER is None or _HELPER[0] != os.getpid():
-        _HELPER = (os.getpid(), ThreadPoolExecutor(1, thread_name_prefix="rebot-split"))
+        _HELPER = (os.getpid(), ThreadPoolExecutor(1, thread_name_prefix=_HELPER_NAME))
     return _HELPER[1]
 
 
@@ -36,8 +38,9 @@ def split_in_two(work: Callable[[int, int], None], count: int) -> None:
     """``work(start, stop)`` over ``range(count)`` in two halves at once, the second on a helper thread
     kept for the process (the loss calls this thousands of times: a pool per call would cost more than
     the work). ``work`` must release the GIL (numba ``nogil``, OpenCV) for this to gain. One call when
-    the machine has one core or ``count < 2``."""
-    if count < 2 or (os.cpu_count() or 1) < 2:
+    the machine has one core or ``count < 2``, and on the helper thread itself (a split inside a split
+    would wait for the thread it runs on)."""
+    if count < 2 or (os.cpu_count() or 1) < 2 or threading.current_thread().name.startswith(_HELPER_NAME):
         work(0, count)
         return
     half = count // 2

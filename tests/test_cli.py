@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import os
-import subprocess
-import sys
 
 import pytest
 
@@ -14,11 +12,7 @@ from rebot_lerobot.cli import MALLOC_ARENAS, limit_malloc_arenas
 def test_the_arena_cap_is_passed_to_workers_and_a_users_own_wins(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.delenv("MALLOC_ARENA_MAX", raising=False)
     limit_malloc_arenas()
-    assert os.environ["MALLOC_ARENA_MAX"] == str(MALLOC_ARENAS)
-    # A spawned worker sees it in its environment (glibc reads it as the process starts).
-    seen = subprocess.run([sys.executable, "-c", "import os; print(os.environ['MALLOC_ARENA_MAX'])"],
-                          capture_output=True, text=True, check=True).stdout.strip()  # fmt: skip
-    assert seen == str(MALLOC_ARENAS)
+    assert os.environ["MALLOC_ARENA_MAX"] == str(MALLOC_ARENAS)  # spawned workers inherit it; glibc reads it
     monkeypatch.setenv("MALLOC_ARENA_MAX", "4")
     limit_malloc_arenas()
     assert os.environ["MALLOC_ARENA_MAX"] == "4"

@@ -75,7 +75,7 @@ def compute_backgrounds(
     episode: Episode,
     real: dict[str, np.ndarray],
     cameras: dict[str, CameraCalibration],
-    twin: TwinRender | Callable[[], TwinRender],
+    twin: Callable[[], TwinRender],
     cache_dir: Path | None,
 ) -> dict[str, np.ndarray]:
     """The real background per camera (robot and original object removed), cached per episode.
@@ -84,15 +84,15 @@ def compute_backgrounds(
         episode: The source episode (its id keys the cache).
         real: Camera -> ``(T, H, W, 3)`` uint8 real frames.
         cameras: Camera -> calibration at the frames' size.
-        twin: The robot-only twin (:func:`~rebot_lerobot.replay.twin_render.render_robot_twin`), or a
-            function that renders it: called once, and only when a background is not in the cache.
+        twin: Renders the robot-only twin (:func:`~rebot_lerobot.replay.twin_render.render_robot_twin`):
+            called once, and only when a background is not in the cache.
         cache_dir: Background cache folder, or None for no cache.
 
     Returns:
         Camera -> ``(T, H, W, 3)`` uint8 background.
     """
     stage = BackgroundStage(segmenter=TwinGuidedSegmenter(), cache=BackgroundCache(cache_dir) if cache_dir else None)
-    rendered = functools.cache(twin) if callable(twin) else (lambda: twin)
+    rendered = functools.cache(twin)
     return {
         name: stage.run(
             frames, episode.episode_id, name, lambda name=name: background_hints(cameras[name], rendered(), name)

@@ -79,8 +79,8 @@ class RegistrationConfig:
             the quality figures; None = for robots with a distinctive colour only
             (:data:`REFINE_ROBOTS`: the black WidowX; the white-and-black Panda on white tables is not).
         refine_band_fraction: Half width of that refinement's band around the twin (diagonal fraction).
-        refine_iterations: GrabCut iterations of that refinement (2 gives the four shared Bridge episodes'
-            IoU within 0.003 and reprojection within 0.3 px of 4 iterations' in ~60% of the time).
+        refine_iterations: GrabCut iterations of that refinement (with 2 instead of 4, the four shared
+            Bridge episodes' IoU within 0.003 and reprojection within 0.3 px, ``benchmarks/registration.py``).
         orbit_coordinates: At the finest level (and the sub-frame and focal-scan polish) the local
             fit's Nelder-Mead moves the camera in orbit coordinates about the workspace centre
             (:func:`~rebot_lerobot.calibrate.pnp.orbit_basis`: pan, orbit, distance, dolly zoom) rather

@@ -164,12 +164,13 @@ def update_region(d: EpisodeData, twin_masks: np.ndarray, robot_type: str, confi
     """Recompute ``d.region_raw`` with the background model leaving out the dilated twin, and ``d.region``."""
     H, W = twin_masks.shape[1:]
     diagonal = float(np.hypot(H, W))
-    radius = max(1, round(config.exclude_fraction * diagonal))
-    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
-    key = hashlib.blake2b(np.packbits(twin_masks).tobytes() + repr((twin_masks.shape, config)).encode()).digest()
+    # One EpisodeData belongs to one registration (one config, one video size): the masks are the key.
+    key = hashlib.blake2b(np.packbits(twin_masks).tobytes()).digest()
     if key in d.refreshed:
         d.region_raw = np.unpackbits(d.refreshed[key], count=twin_masks.size).reshape(twin_masks.shape).astype(bool)
     else:
+        radius = max(1, round(config.exclude_fraction * diagonal))
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
         exclude = np.stack([dilate_sparse(m, kernel) for m in twin_masks])
         d.region_raw = segment_robot_region(
             d.video, robot_type, config.region, exclude=exclude, lab=d.lab, coloured=d.coloured

@@ -414,14 +414,12 @@ def render_robot(
         gripper: ``(T,)`` closures; finger joints are set as :class:`RobotSilhouette` poses them.
         silhouette: Reused for its finger table when given.
         rgb: Also return the ``(T, H, W, 3)`` uint8 renders (table hidden).
-        camera_name: The camera's name in a given scene.
+        camera_name: The camera's name in the scene (in a given one; a built one names it so).
 
     Returns:
         Masks, and the renders or None.
     """
     own = isinstance(scene_or_type, str)
-    if own:
-        camera_name = "calib"
     scene = Scene(SceneConfig(scene_or_type, {camera_name: camera}, table_height_m=-10.0)) if own else scene_or_type
     try:
         finger_adr, finger_values = silhouette._finger_table if silhouette is not None else _finger_table(scene)

@@ -208,8 +208,7 @@ def _exposure_matched_delta(frame: np.ndarray, background: np.ndarray, valid: np
     matched to it on ``valid`` pixels: L* mapped affinely, a* and b* shifted (fitted on the pixels that
     already agree: the moving robot is not exposure)."""
     ys, xs = np.nonzero(valid)
-    gain, offset, shift = 1.0, 0.0, np.zeros(2, dtype=np.float32)
-    matched = False
+    gain, offset, shift = 1.0, 0.0, np.zeros(2, dtype=np.float32)  # unmatched: the identity, exactly
     if len(ys) >= 100:
         step = max(1, len(ys) // 6000)
         ys, xs = ys[::step], xs[::step]
@@ -220,9 +219,8 @@ def _exposure_matched_delta(frame: np.ndarray, background: np.ndarray, valid: np
             A = np.stack([f[:, 0], np.ones(len(f))], axis=1)
             gain, offset = np.linalg.lstsq(A, g[:, 0], rcond=None)[0]
             shift = (g[:, 1:] - f[:, 1:]).mean(axis=0)
-            matched = True
     delta = np.empty(frame.shape[:2], dtype=np.float32)
-    _delta_kernel(frame, background, float(gain), float(offset), shift.astype(np.float32), matched, delta)
+    _delta_kernel(frame, background, float(gain), float(offset), shift.astype(np.float32), delta)
     return delta
 
 
@@ -233,7 +231,6 @@ def _delta_kernel(
     gain: float,
     offset: float,
     shift: np.ndarray,
-    matched: bool,
     delta: np.ndarray,
 ) -> None:
     """``delta`` = ΔE of the matched frame, in one pass (the arithmetic of the numpy expression it replaced:
@@ -241,11 +238,8 @@ def _delta_kernel(
     h, w = delta.shape
     for y in range(h):
         for x in range(w):
-            lightness = frame[y, x, 0]
-            a, b = frame[y, x, 1], frame[y, x, 2]
-            if matched:
-                lightness = np.float32(np.float64(lightness) * gain + offset)
-                a, b = a + shift[0], b + shift[1]
+            lightness = np.float32(np.float64(frame[y, x, 0]) * gain + offset)
+            a, b = frame[y, x, 1] + shift[0], frame[y, x, 2] + shift[1]
             d0 = lightness - background[y, x, 0]
             d1 = a - background[y, x, 1]
             d2 = b - background[y, x, 2]

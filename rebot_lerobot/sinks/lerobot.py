@@ -59,18 +59,29 @@ def quiet_merge() -> Iterator[None]:
     line per merged video (80 for an 80-episode run), after the run's own progress bar has finished. A
     user's own ``TQDM_DISABLE`` wins; FFmpeg's level is put back afterwards.
     """
-    import av
     import tqdm
 
     original_tqdm = tqdm.tqdm
     # lerobot calls ``tqdm.tqdm`` through the module at run time; TQDM_DISABLE is read only at import.
     tqdm.tqdm = partial(original_tqdm, disable=True) if "TQDM_DISABLE" not in os.environ else original_tqdm
-    av.logging.set_libav_level(av.logging.ERROR)  # FFmpeg's own level: lerobot restores its default callback
+    try:
+        with ffmpeg_errors_only():
+            yield
+    finally:
+        tqdm.tqdm = original_tqdm
+
+
+@contextmanager
+def ffmpeg_errors_only() -> Iterator[None]:
+    """FFmpeg's own log level at ERROR, back to its default INFO after. Its own level, not PyAV's: lerobot
+    restores FFmpeg's default printer, so PyAV's ``set_level`` does not reach it."""
+    import av
+
+    av.logging.set_libav_level(av.logging.ERROR)
     try:
         yield
     finally:
-        av.logging.set_libav_level(av.logging.INFO)  # FFmpeg's default
-        tqdm.tqdm = original_tqdm
+        av.logging.set_libav_level(av.logging.INFO)
 
 
 def staging_dir_for(out: Path, root: str | Path | None = None) -> Path:
@@ -385,57 +396,54 @@ class LeRobotSink:
         spec = self._ensure_spec(episode)
         final = self.shard_dir(order)
         shard = self.shards_dir / f".{order:08d}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
-        import av
-
         # The streaming encoder closes each video with FFmpeg's INFO summary (libx264 prints a dozen lines).
-        av.logging.set_libav_level(av.logging.ERROR)
-        try:
-            dataset = LeRobotDataset.create(
-                repo_id=spec.repo_id,
-                fps=spec.fps,
-                features={k: {**v, "shape": tuple(v["shape"])} for k, v in spec.features.items()},
-                root=shard,
-                robot_type=spec.robot_type,
-                use_videos=True,
-                rgb_encoder=self.video.encoder(_short_side(spec)),
-                # Frames go to the encoder as they come (no PNG per frame, no second pass to read them
-                # back): the same decoded frames, 3.5x faster on 120 Bridge frames at 640x480.
-                streaming_encoding=True,
-            )
+        with ffmpeg_errors_only():
             try:
-                count = 0
-                for frame in episode_frames(episode, spec):
-                    dataset.add_frame(frame)
-                    count += 1
-                dataset.save_episode()
-            finally:
-                dataset.finalize()
-            record = {
-                "order": order,
-                "episode_id": episode.episode_id,
-                "num_frames": count,
-                "task": episode.instruction,
-                "source": episode.provenance.source,
-                "source_episode_index": episode.provenance.episode_index,
-                "source_format": episode.provenance.source_format,
-                "source_extra": dict(episode.provenance.extra),
-                "warnings": list(episode.warnings),
-                "calibration": {name: c.to_json() for name, c in episode.calibration.items()},
-                "scene_id": episode.scene_id,
-                **dict(metadata or {}),
-            }
-            _write_json_atomic(shard / SHARD_MARKER, record)
-            self._move_shard_into_place(shard, final)
-        except OSError as exc:
-            shutil.rmtree(shard, ignore_errors=True)
-            if exc.errno == errno.ENOSPC:
-                raise SinkError(_disk_full_message(self.staging, f"writing episode {episode.episode_id!r}")) from exc
-            raise SinkError(f"cannot write episode {episode.episode_id!r} to {shard}: {exc}") from exc
-        except BaseException:
-            shutil.rmtree(shard, ignore_errors=True)
-            raise
-        finally:
-            av.logging.set_libav_level(av.logging.INFO)  # FFmpeg's default
+                dataset = LeRobotDataset.create(
+                    repo_id=spec.repo_id,
+                    fps=spec.fps,
+                    features={k: {**v, "shape": tuple(v["shape"])} for k, v in spec.features.items()},
+                    root=shard,
+                    robot_type=spec.robot_type,
+                    use_videos=True,
+                    rgb_encoder=self.video.encoder(_short_side(spec)),
+                    # Frames go to the encoder as they come (no PNG per frame, no second pass to read them
+                    # back): the same decoded frames, 3.5x faster on 120 Bridge frames at 640x480.
+                    streaming_encoding=True,
+                )
+                try:
+                    count = 0
+                    for frame in episode_frames(episode, spec):
+                        dataset.add_frame(frame)
+                        count += 1
+                    dataset.save_episode()
+                finally:
+                    dataset.finalize()
+                record = {
+                    "order": order,
+                    "episode_id": episode.episode_id,
+                    "num_frames": count,
+                    "task": episode.instruction,
+                    "source": episode.provenance.source,
+                    "source_episode_index": episode.provenance.episode_index,
+                    "source_format": episode.provenance.source_format,
+                    "source_extra": dict(episode.provenance.extra),
+                    "warnings": list(episode.warnings),
+                    "calibration": {name: c.to_json() for name, c in episode.calibration.items()},
+                    "scene_id": episode.scene_id,
+                    **dict(metadata or {}),
+                }
+                _write_json_atomic(shard / SHARD_MARKER, record)
+                self._move_shard_into_place(shard, final)
+            except OSError as exc:
+                shutil.rmtree(shard, ignore_errors=True)
+                if exc.errno == errno.ENOSPC:
+                    message = _disk_full_message(self.staging, f"writing episode {episode.episode_id!r}")
+                    raise SinkError(message) from exc
+                raise SinkError(f"cannot write episode {episode.episode_id!r} to {shard}: {exc}") from exc
+            except BaseException:
+                shutil.rmtree(shard, ignore_errors=True)
+                raise
         return count
 
     @staticmethod

@@ -139,28 +139,31 @@ def composite_frame(
     if background.shape != sim_rgb.shape:
         raise ValueError(f"background {background.shape} and sim layer {sim_rgb.shape} differ in size")
     # Only a box changes: the layer's pixels and its soft edge, and the shadow. Elsewhere the alpha is 0
-    # and the shading 1, so the frame is the background (the same bytes as blending the whole frame).
+    # and the shading 1, so the frame is the background. (Inside, OpenCV's blur of the box can round the
+    # last bit unlike a blur of the whole frame: one level on a few pixels.)
     H, W = layer_mask.shape
-    shaded = config.shadow_strength > 0 and shadow is not None
-    scaled = ShadowBlob(shadow.center_px, shadow.axes_px, shadow.strength * config.shadow_strength) if shaded else None
-    boxes = [_shadow_box((H, W), scaled, config.shadow_blur_px)] if scaled is not None else []
+    boxes, shaded = [], None
+    if config.shadow_strength > 0 and shadow is not None:
+        scaled = ShadowBlob(shadow.center_px, shadow.axes_px, shadow.strength * config.shadow_strength)
+        sx0, sy0, sx1, sy1 = _shadow_box((H, W), scaled, config.shadow_blur_px)
+        if sx1 > sx0 and sy1 > sy0:
+            shaded = (scaled, (sx0, sy0, sx1, sy1))
+            boxes.append((sx0, sy0, sx1, sy1))
     rows, cols = np.flatnonzero(layer_mask.any(axis=1)), np.flatnonzero(layer_mask.any(axis=0))
     if len(rows):
         reach = _kernel_size(config.feather_px) // 2 + 1 if config.feather_px > 0 else 0
         boxes.append((max(0, cols[0] - reach), max(0, rows[0] - reach),
                       min(W, cols[-1] + reach + 1), min(H, rows[-1] + reach + 1)))  # fmt: skip
-    boxes = [b for b in boxes if b[2] > b[0] and b[3] > b[1]]
     out = background.copy()
     if not boxes:
         return out
     x0, y0 = min(b[0] for b in boxes), min(b[1] for b in boxes)
     x1, y1 = max(b[2] for b in boxes), max(b[3] for b in boxes)
     base = background[y0:y1, x0:x1].astype(np.float32)
-    if scaled is not None:
-        sx0, sy0, sx1, sy1 = _shadow_box((H, W), scaled, config.shadow_blur_px)
-        if sx1 > sx0 and sy1 > sy0:
-            patch = _shadow_patch(scaled, config.shadow_blur_px, sx0, sy0, sx1, sy1)
-            base[sy0 - y0 : sy1 - y0, sx0 - x0 : sx1 - x0] *= patch[..., None]
+    if shaded is not None:
+        scaled, (sx0, sy0, sx1, sy1) = shaded
+        patch = _shadow_patch(scaled, config.shadow_blur_px, sx0, sy0, sx1, sy1)
+        base[sy0 - y0 : sy1 - y0, sx0 - x0 : sx1 - x0] *= patch[..., None]
     layer = sim_rgb[y0:y1, x0:x1].astype(np.float32)
     if config.colour_gain is not None:
         layer *= np.asarray(config.colour_gain, dtype=np.float32)

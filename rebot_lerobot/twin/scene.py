@@ -199,8 +199,7 @@ class Scene:
         self.object_body_ids = {
             role: model.body(role).id for role in (OBJECT_BODY, CONTAINER_BODY) if _has_body(model, role)
         }
-        self._geom_label = self._geom_labels()
-        self._pixel_label = np.r_[np.uint8(0), self._geom_label]  # index: geom id + 1, 0 = none
+        self._pixel_label = np.r_[np.uint8(0), self._geom_labels()]  # index: geom id + 1, 0 = none
         self._robot_limited_joints = [
             j
             for j in range(model.njnt)
@@ -287,7 +286,7 @@ class Scene:
     # -- rendering ------------------------------------------------------------------------------
 
     def _renderer(self, camera: str) -> mujoco.Renderer:
-        """The renderer of the camera's image size: one per size (each costs a GL context, ~0.15-0.2 s on
+        """The renderer of the camera's image size: one per size (each costs a GL context, 0.12-0.24 s on
         a CPU), shared by cameras of that size; colour, segmentation and depth passes switch its mode."""
         calibration = self.config.cameras[camera]
         size = (calibration.height, calibration.width)
