@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+import cv2
+import mujoco
 import numpy as np
 import pytest
 
 from rebot_lerobot.camera import CameraCalibration
+from rebot_lerobot.synth.composite import composite_frame
 from rebot_lerobot.twin.camera import camera_preset, look_at_camera
 from rebot_lerobot.twin.primitives import parse_primitive
 from rebot_lerobot.twin.scene import PlacedObject, Scene, SceneConfig
+from tests.helpers import psnr
 
 pytestmark = pytest.mark.robot_models
 
@@ -64,4 +68,31 @@ def test_renderers_are_reused() -> None:
     for _ in range(3):
         scene.render("image_0")
     assert scene._renderers == first
+    scene.close()
+
+
+def test_one_pass_layer_matches_the_segmentation_pass() -> None:
+    # The table top 8 cm above the robot's base: the table hides the base and the cube's bottom, which
+    # sits 5 mm into it, so the mask must apply the table's occlusion without rendering the table.
+    camera = camera_preset("simplerenv_bridge").scaled(320, 240)
+    cube = PlacedObject(parse_primitive("cube:0.04"), np.array([0.3, 0.05, 0.075]))
+    scene = Scene(SceneConfig("widowx_250s", {"image_0": camera}, table_height_m=0.08, objects=[cube]))
+    scene.data.qpos[scene.arm_qpos_adr] = [0.3, 0.4, 0.2, 0.0, 0.6, 0.0][: len(scene.arm_qpos_adr)]
+    mujoco.mj_forward(scene.model, scene.data)
+    two_pass = scene.render("image_0", hide_table=True)
+    rgb, mask = scene.render_layer("image_0")
+    segmented = two_pass["robot_mask"] | two_pass["object_mask"] | two_pass["container_mask"]
+    np.testing.assert_array_equal(rgb, two_pass["rgb"])
+    assert segmented.sum() > 500
+    kernel = np.ones((3, 3), np.uint8)
+    near = cv2.dilate(segmented.astype(np.uint8), kernel).astype(bool)
+    assert not (mask & ~near).any(), "kept pixels more than a rim away from the segmentation pass's"
+    near_mask = cv2.dilate(mask.astype(np.uint8), kernel).astype(bool)
+    assert not (segmented & ~near_mask).any()
+    assert (mask != segmented).sum() < 0.05 * segmented.sum()
+    drawn_not_kept = (rgb.any(axis=2) & ~mask & ~near).sum()
+    assert drawn_not_kept > 100, "the table should hide part of the base here"
+
+    background = np.random.default_rng(0).integers(0, 256, rgb.shape, dtype=np.uint8)
+    assert psnr(composite_frame(background, rgb, mask), composite_frame(background, rgb, segmented)) > 35.0
     scene.close()

@@ -158,14 +158,16 @@ def synthesize_variant(
     for name, calibration in cameras.items():
         config_c = CompositeConfig(shadow_strength=config.shadow_strength)
         out = np.empty_like(real[name])
+        if config.appearance_match:
+            # The gain needs the robot apart from the object: the segmentation pass, on the first frame only.
+            with stage("variant render"):
+                first = env.scene.render(name, hide_table=True, data=states[0])
+            robot = first["robot_mask"] | first["container_mask"]
+            gain = appearance_gain(first["rgb"], robot, real[name][0], robot)
+            config_c = CompositeConfig(shadow_strength=config.shadow_strength, colour_gain=tuple(gain))
         for t, state in enumerate(states):
             with stage("variant render"):
-                layer = env.scene.render(name, hide_table=True, data=state)
-            rgb, object_mask = layer["rgb"], layer["object_mask"]
-            mask = layer["robot_mask"] | object_mask | layer["container_mask"]
-            if t == 0 and config.appearance_match:
-                gain = appearance_gain(rgb, mask & ~object_mask, real[name][0], mask & ~object_mask)
-                config_c = CompositeConfig(shadow_strength=config.shadow_strength, colour_gain=tuple(gain))
+                rgb, mask = env.scene.render_layer(name, data=state)  # one pass: colour and depth
             with stage("composite"):
                 shadow = contact_shadow(calibration, object_centers[t], np.asarray(obj.size_m), table_z)  # type: ignore[attr-defined]
                 out[t] = composite_frame(backgrounds[name][t], rgb, mask, shadow, config_c)

@@ -2,8 +2,9 @@
 
 The scene owns its renderers: one per camera, created on first use and reused for every frame,
 with shadows, reflections and the skybox off (they cost 8x and must not leak into layers that are
-composited over a real background). Renders return RGB, per-pixel robot / object / container masks
-from MuJoCo's segmentation pass and, optionally, metric depth.
+composited over a real background). :meth:`Scene.render` returns RGB, per-pixel robot / object /
+container masks from MuJoCo's segmentation pass and, optionally, metric depth; :meth:`Scene.render_layer`
+returns the layer composited over real video (RGB without the table, and where it shows) from one pass.
 """
 
 from __future__ import annotations
@@ -208,6 +209,7 @@ class Scene:
             and int(model.jnt_type[j]) in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
         ]
         self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
+        self._rays: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         self.reset()
 
     def _geom_labels(self) -> np.ndarray:
@@ -351,6 +353,74 @@ class Scene:
                 renderer.disable_depth_rendering()
         return out
 
+    def render_layer(self, camera: str, data: mujoco.MjData | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The robot and objects without the table, and where they show, from one render pass.
+
+        :meth:`render` with ``hide_table=True`` takes two passes (colour without the table, then
+        segmentation with it, so that the table hides what lies in or under it). Here the colour and depth
+        buffers of the one colour pass are read together; a pixel is kept where something was drawn and the
+        table's box does not lie between it and the camera. The mask equals the segmentation pass's
+        robot | object | container except on the rims of shapes (the colour pass is multisampled, the
+        segmentation pass is not): about 1% of the mask's pixels on replayed Bridge episodes.
+
+        Args:
+            camera: A name of ``config.cameras``.
+            data: A saved state of this scene's model (default the current one).
+
+        Returns:
+            ``rgb`` (H, W, 3) uint8 and ``mask`` (H, W) bool.
+        """
+        option = mujoco.MjvOption()
+        option.geomgroup[TABLE_GEOM_GROUP] = 0
+        renderer = self._renderer(camera)
+        renderer.update_scene(self.data if data is None else data, camera=f"cam/{camera}", scene_option=option)
+        if renderer._gl_context:  # what Renderer.render does before drawing
+            renderer._gl_context.make_current()
+        height, width = renderer.height, renderer.width
+        rgb = np.empty((height, width, 3), dtype=np.uint8)
+        depth_buffer = np.empty((height, width), dtype=np.float32)
+        mujoco.mjr_render(renderer._rect, renderer._scene, renderer._mjr_context)
+        mujoco.mjr_readPixels(rgb, depth_buffer, renderer._rect, renderer._mjr_context)
+        rgb, depth_buffer = rgb[::-1], depth_buffer[::-1]  # OpenGL's rows run bottom-up
+        drawn = depth_buffer > 0  # reversed z: the cleared far plane is 0
+        rows, cols = np.nonzero(drawn)
+        depth_m = self._metric_depth(depth_buffer[rows, cols])
+        origin, rays = self._world_rays(camera)
+        lower, upper = self._table_box()
+        if origin[2] > upper[2]:  # seen from above, only points below the top can be behind the box
+            low = origin[2] + depth_m * rays[rows, cols, 2] < upper[2]
+            rows, cols, depth_m = rows[low], cols[low], depth_m[low]
+        points = origin + depth_m[:, None] * rays[rows, cols]
+        hidden = _segment_hits_box(origin, points, lower, upper)
+        mask = drawn
+        mask[rows[hidden], cols[hidden]] = False
+        return np.ascontiguousarray(rgb), mask
+
+    def _metric_depth(self, depth_buffer: np.ndarray) -> np.ndarray:
+        """Distance along the optical axis (metres) of MuJoCo's reversed-z depth values (as ``Renderer``)."""
+        extent = self.model.stat.extent
+        z_far, z_near = np.float32(self.model.vis.map.zfar * extent), np.float32(self.model.vis.map.znear * extent)
+        c_coef = -(z_far + z_near) / (z_far - z_near)
+        d_coef = -(np.float32(2) * z_far * z_near) / (z_far - z_near)
+        c_coef, d_coef = np.float32(-0.5) * c_coef - np.float32(0.5), np.float32(-0.5) * d_coef
+        return d_coef / (depth_buffer.astype(np.float64) + c_coef)
+
+    def _world_rays(self, camera: str) -> tuple[np.ndarray, np.ndarray]:
+        """The camera's centre (3,) and, per pixel, the world offset (H, W, 3) of a point at 1 m optical depth."""
+        if camera not in self._rays:
+            calibration = self.config.cameras[camera]
+            K, pose = calibration.K, calibration.T_world_from_camera
+            rows, cols = np.mgrid[: calibration.height, : calibration.width].astype(np.float64)
+            x, y = (cols - K[0, 2]) / K[0, 0], (rows - K[1, 2]) / K[1, 1]
+            camera_rays = np.stack([x, y, np.ones_like(x)], axis=-1)
+            self._rays[camera] = (pose[:3, 3].copy(), camera_rays @ pose[:3, :3].T)
+        return self._rays[camera]
+
+    def _table_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """The table's axis-aligned box (lower, upper corners), metres, world frame."""
+        table = self.model.geom("table")
+        return table.pos - table.size, table.pos + table.size
+
     def close(self) -> None:
         for renderer in self._renderers.values():
             renderer.close()
@@ -361,6 +431,20 @@ class Scene:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _segment_hits_box(
+    start: np.ndarray, ends: np.ndarray, lower: np.ndarray, upper: np.ndarray, margin_m: float = 1e-4
+) -> np.ndarray:
+    """Whether the segment from ``start`` (3,) to each of ``ends`` (N, 3) enters the box more than
+    ``margin_m`` before its end (slab test; a point on the box's face is not hidden by it)."""
+    direction = ends - start
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_lower, t_upper = (lower - start) / direction, (upper - start) / direction
+    t_enter = np.nanmax(np.minimum(t_lower, t_upper), axis=1, initial=-np.inf)
+    t_exit = np.nanmin(np.maximum(t_lower, t_upper), axis=1, initial=np.inf)
+    length = np.linalg.norm(direction, axis=1)
+    return (t_enter <= t_exit) & (t_exit > 0) & (t_enter * length < length - margin_m)
 
 
 def _has_ancestor(model: mujoco.MjModel, body: int, ancestor: int) -> bool:
