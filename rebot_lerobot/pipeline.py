@@ -19,10 +19,11 @@ so runs shard by episode across processes or a cluster), :func:`process_episode`
 
 Rejected replays are counted by reason and skipped. Memory holds one episode at a time.
 
-Every accepted variant is a shard of the staging folder, named by its position (source episode
-position x K + variant), so a run over any executor (``config.executor``: local processes, or Ray
-tasks on a cluster) writes each (source episode, variant) once, in the same place, and the driver
-merges them in that order: the dataset of a run does not depend on where its episodes ran. An
+The accepted variants of a source episode are one shard of the staging folder, named by the episode's
+first position (source episode position x K; each variant's position adds its index), so a run over any
+executor (``config.executor``: local processes, or Ray tasks on a cluster) writes each source episode
+once, in the same place, and the driver merges them in that order: the dataset of a run does not
+depend on where its episodes ran. An
 episode whose job fails for good (Ray, after its retries) is listed in :attr:`RunSummary.failed`;
 nothing is merged then, and ``--resume`` redoes only what is missing.
 """
@@ -55,7 +56,7 @@ from rebot_lerobot.errors import RebotError
 from rebot_lerobot.executor import Executor, JobsFailedError, make_executor
 from rebot_lerobot.replay.env import plan_replay
 from rebot_lerobot.replay.twin_render import render_robot_twin
-from rebot_lerobot.sinks.lerobot import LeRobotSink, VideoSettings
+from rebot_lerobot.sinks.lerobot import LeRobotSink, ShardWriter, VideoSettings
 from rebot_lerobot.sources.auto import open_source
 from rebot_lerobot.sources.base import EpisodeSource, parse_episode_selection
 from rebot_lerobot.synth.variant import synthesize_variant, variants_for
@@ -95,7 +96,8 @@ def process_episode(
     episode = source.load(index)
     outcome = EpisodeOutcome(episode.episode_id, index)
     variants = variants_for(config, position)
-    if all(sink.is_done(position * config.per_episode + v.index) for v in variants):
+    first_order = position * config.per_episode
+    if sink.is_done(first_order):  # its shard, or its rejection, was written
         outcome.skipped = "already written"
         return outcome
     scene_cameras = scenes.cameras_of(index) if scenes is not None else None
@@ -117,8 +119,8 @@ def process_episode(
     if reason is not None:
         outcome.rejected[_reason_class(reason)] += len(variants)
         record = {"episode_id": episode.episode_id, "reason": reason, "cameras": _verification(cameras)}
-        for variant in variants:
-            sink.mark_skipped(position * config.per_episode + variant.index, record)
+        for variant in reversed(variants):  # the first position last: it marks the episode done
+            sink.mark_skipped(first_order + variant.index, record)
         outcome.report = {"episode_id": episode.episode_id, "instruction": episode.instruction, "reason": reason,
                           "cameras": record["cameras"], "variants": []}  # fmt: skip
         outcome.seconds, outcome.stage_seconds = time.perf_counter() - started, stage_seconds_since(totals)
@@ -139,8 +141,10 @@ def process_episode(
     outcome.report = {"episode_id": episode.episode_id, "instruction": episode.instruction, "variants": []}
     # The encoder (C, without the GIL) writes one accepted variant while the next one replays and renders:
     # one write in flight at most, so memory holds two variants' frames and a failed write stops the episode
-    # at the next variant.
-    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="rebot-write") as writer:
+    # at the next variant. All the variants go into one shard (one merge load for the K of them), committed
+    # when the last is written: an interrupted episode is redone whole.
+    writes = ThreadPoolExecutor(max_workers=1, thread_name_prefix="rebot-write")
+    with sink.shard(first_order) as shard, writes as writer:
         pending: list[Future[int]] = []
 
         def drain() -> None:
@@ -148,9 +152,7 @@ def process_episode(
                 outcome.frames += pending.pop().result()
 
         for variant in variants:
-            order = position * config.per_episode + variant.index
-            if sink.is_done(order):
-                continue
+            order = first_order + variant.index
             synthetic, result, metadata = synthesize_variant(
                 episode, variant, cameras, backgrounds, real, config, extra, plan
             )
@@ -158,11 +160,11 @@ def process_episode(
             if synthetic is None:
                 reason = result.validation.reason if result.validation else "no object"
                 outcome.rejected[_reason_class(reason)] += 1
-                sink.mark_skipped(order, {"episode_id": episode.episode_id, "reason": reason, **metadata})
+                shard.skip(order, {"episode_id": episode.episode_id, "reason": reason, **metadata})
                 entry["accepted"] = False
             else:
                 drain()
-                pending.append(writer.submit(_timed_write, sink, synthetic, order, metadata))
+                pending.append(writer.submit(_timed_write, shard, synthetic, order, metadata))
                 outcome.written += 1
                 entry["accepted"] = True
             if report_dir is not None:
@@ -177,10 +179,10 @@ def process_episode(
     return outcome
 
 
-def _timed_write(sink: LeRobotSink, episode: Episode, order: int, metadata: dict[str, object]) -> int:
-    """``sink.write`` counted as the "encode + write" stage (its seconds overlap the next variant's)."""
+def _timed_write(shard: ShardWriter, episode: Episode, order: int, metadata: dict[str, object]) -> int:
+    """``shard.add`` counted as the "encode + write" stage (its seconds overlap the next variant's)."""
     with stage("encode + write"):
-        return sink.write(episode, order, metadata)
+        return shard.add(episode, order, metadata)
 
 
 def _verification(cameras: dict[str, CameraCalibration]) -> dict[str, dict[str, object]]:

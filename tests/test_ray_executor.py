@@ -255,9 +255,10 @@ def test_a_task_that_keeps_failing_is_named_and_resume_redoes_only_it(
     assert [f["episode_index"] for f in summary.failed] == [bad]
     assert f"RuntimeError: injected failure of episode {bad} (after 2 attempts)" in summary.failed[0]["reason"]
     assert summary.out is None and not out.exists() and "failed 1" in summary.line()
-    finished = sorted(p.name for p in (staging_dir_for(out) / "shards").iterdir() if (p / SHARD_MARKER).is_file())
+    shards = [p for p in (staging_dir_for(out) / "shards").iterdir() if (p / SHARD_MARKER).is_file()]
+    finished = [record for p in shards for record in json.loads((p / SHARD_MARKER).read_text())["episodes"]]
     good = [row for row in reference_rows if row[0] != bad]
-    assert len(finished) == len(good)  # the other episode's shards, kept for --resume
+    assert len(shards) == 1 and len(finished) == len(good)  # the other episode's shard, kept for --resume
     resumed = run(job.config(out, executor="ray", mode="resume"), progress=False)
     assert resumed.failed == [] and resumed.resumed == 1
     assert resumed.synthesized == len(reference_rows) - len(good)  # only the failed episode was redone

@@ -202,3 +202,57 @@ def test_streamed_frames_match_the_png_path(bridge_samples: Path, tmp_path: Path
     streamed, written = decoded(tmp_path / "streamed"), decoded(tmp_path / "png")
     assert len(streamed) == episode.length
     np.testing.assert_array_equal(streamed, written)
+
+
+def _decoded_episodes(root: Path) -> list[np.ndarray]:
+    from rebot_lerobot.sources.lerobot import LeRobotSource
+
+    dataset = LeRobotSource(root)
+    return [np.stack(list(dataset.load(i).cameras["image_0"])) for i in dataset.episode_indices()]
+
+
+def test_a_shard_of_several_episodes_merges_like_one_shard_each(bridge_samples: Path, tmp_path: Path) -> None:
+    """Positions 0-2 in one shard (1 rejected) and 3 alone merge to the dataset that a shard per episode
+    gives: same episodes in order, frames, provenance; the rejection is recorded."""
+    source = SamplesSource(bridge_samples)
+    episodes = [source.load(i) for i in source.episode_indices()]
+    singles = LeRobotSink(tmp_path / "singles", video=FAST)
+    for order in (0, 2, 3):
+        singles.write(episodes[order], order)
+    singles.finalize()
+
+    grouped = LeRobotSink(tmp_path / "grouped", video=FAST)
+    with grouped.shard(0) as shard:
+        assert shard.add(episodes[0], 0, {"variant": 0}) == episodes[0].length
+        shard.skip(1, {"episode_id": episodes[1].episode_id, "reason": "object left the gripper"})
+        shard.add(episodes[2], 2, {"variant": 2})
+    grouped.write(episodes[3], 3)
+    assert grouped.finished_orders() == [0, 2, 3] and grouped.is_done(0) and not grouped.is_done(1)
+    assert [(r["order"], r["reason"]) for r in grouped.skipped_records()] == [(1, "object left the gripper")]
+    assert len(list(grouped.shards_dir.iterdir())) == 2
+    grouped.finalize()
+
+    assert [p["order"] for p in read_provenance(tmp_path / "grouped")] == [0, 2, 3]
+    assert read_provenance(tmp_path / "grouped")[1]["variant"] == 2
+    for ours, theirs in zip(
+        _decoded_episodes(tmp_path / "grouped"), _decoded_episodes(tmp_path / "singles"), strict=True
+    ):
+        np.testing.assert_array_equal(ours, theirs)
+
+
+def test_an_interrupted_shard_leaves_nothing(bridge_samples: Path, tmp_path: Path) -> None:
+    (bridge_samples / "episode_1" / "rgb.mp4").write_bytes(
+        (bridge_samples / "episode_1" / "rgb.mp4").read_bytes()[:1500]
+    )
+    source = SamplesSource(bridge_samples)
+    sink = LeRobotSink(tmp_path / "ds", video=FAST)
+    with pytest.raises(EpisodeError), sink.shard(0) as shard:
+        shard.add(source.load(0), 0)
+        shard.add(source.load(1), 1)  # its video is cut short: the episode written before goes too
+    with pytest.raises(KeyboardInterrupt), sink.shard(0) as shard:
+        shard.add(source.load(0), 0)
+        raise KeyboardInterrupt
+    assert list(sink.shards_dir.iterdir()) == [] and sink.finished_orders() == []
+    with sink.shard(0) as shard:
+        shard.add(source.load(0), 0)
+    assert sink.finished_orders() == [0]

@@ -1,15 +1,17 @@
 """The one LeRobot v3 writer: atomic, resumable, shardable by episode.
 
-Every episode is first written as its own small LeRobot dataset (a *shard*) inside a staging folder
-next to the output, ``<out>.rebot-partial/shards/<order>/`` (or under another folder, ``staging_root``,
-e.g. storage every node of a cluster mounts), through lerobot's own
+Episodes are first written as small LeRobot datasets (*shards*: one episode each, or several, e.g. one
+source episode's variants, :meth:`LeRobotSink.shard`) inside a staging folder next to the output,
+``<out>.rebot-partial/shards/<order>/`` (or under another folder, ``staging_root``, e.g. storage every
+node of a cluster mounts), through lerobot's own
 ``LeRobotDataset.create / add_frame / save_episode / finalize``. A shard is written under a temporary
 name (``shards/.<order>.tmp-<unique>/``), gets its marker ``rebot_shard.json`` after ``finalize``, and
 only then is renamed to ``shards/<order>/``: a shard under its final name is always complete, and when
 two attempts write the same episode (a retried task whose first attempt was not dead after all), the
 first rename wins and the other copy is dropped. :meth:`LeRobotSink.finalize` merges the finished
 shards in order with lerobot's ``aggregate_datasets`` (videos are concatenated by stream copy, not
-re-encoded), writes their markers as ``meta/rebot_episodes.jsonl`` (one record per merged episode, with
+re-encoded; each shard's metadata is loaded, ~0.4 s a shard whatever its size: hence shards of several
+episodes), writes their markers as ``meta/rebot_episodes.jsonl`` (one record per merged episode, with
 its episode index), checks that the result loads, and only then moves it to ``<out>``.
 
 Consequences:
@@ -339,7 +341,8 @@ class LeRobotSink:
         return self.shards_dir / f"{order:08d}"
 
     def is_finished(self, order: int) -> bool:
-        """Whether the episode at position ``order`` was already written (by this or an earlier run)."""
+        """Whether the shard at position ``order`` was written (by this or an earlier run): its episode, or
+        the episodes of the positions it was opened for (:meth:`shard`)."""
         return self.already_complete or (self.shard_dir(order) / SHARD_MARKER).is_file()
 
     def is_done(self, order: int) -> bool:
@@ -351,19 +354,30 @@ class LeRobotSink:
         _write_json_atomic(self.shards_dir / f"{order:08d}.skipped.json", {"order": order, **dict(record)})
 
     def skipped_records(self) -> list[dict]:
+        """Positions that produced no episode, with why: marked alone or recorded in a shard."""
         if not self.shards_dir.is_dir():
             return []
-        return [json.loads(p.read_text()) for p in sorted(self.shards_dir.glob("*.skipped.json"))]
+        alone = [json.loads(p.read_text()) for p in sorted(self.shards_dir.glob("*.skipped.json"))]
+        in_shards = [record for _, _, skipped in self._finished_shards() for record in skipped]
+        return sorted(alone + in_shards, key=lambda record: record["order"])
 
     def finished_orders(self) -> list[int]:
+        """Positions of the episodes written so far (by this or an earlier run), in order."""
+        return sorted(int(record["order"]) for _, records, _ in self._finished_shards() for record in records)
+
+    def _finished_shards(self) -> list[tuple[Path, list[dict], list[dict]]]:
+        """``(folder, episode records, skipped records)`` of every finished shard, in position order."""
         if not self.shards_dir.is_dir():
             return []
         # Only final names (digits): a shard still being written has a temporary ".<order>.tmp-*" name.
-        return sorted(
-            int(p.name)
-            for p in self.shards_dir.iterdir()
-            if p.name.isdigit() and p.is_dir() and (p / SHARD_MARKER).is_file()
-        )
+        folders = sorted(p for p in self.shards_dir.iterdir() if p.name.isdigit() and (p / SHARD_MARKER).is_file())
+        shards = []
+        for folder in folders:
+            marker = json.loads((folder / SHARD_MARKER).read_text())
+            if "episodes" not in marker:  # one episode's record (written before shards held several)
+                marker = {"episodes": [marker], "skipped": []}
+            shards.append((folder, marker["episodes"], marker["skipped"]))
+        return shards
 
     def _ensure_spec(self, episode: Episode) -> DatasetSpec:
         if self.spec is None:
@@ -374,7 +388,7 @@ class LeRobotSink:
         return self.spec
 
     def write(self, episode: Episode, order: int, metadata: Mapping[str, object] | None = None) -> int:
-        """Write ``episode`` as the episode at position ``order`` of the dataset.
+        """Write ``episode`` as the episode at position ``order`` of the dataset, as a shard of its own.
 
         Args:
             episode: The episode; its frames are decoded here, once.
@@ -389,62 +403,27 @@ class LeRobotSink:
                 trace of it is left, and earlier episodes are untouched.
             SinkError: The disk is full or the folder is not writable.
         """
-        from lerobot.datasets import LeRobotDataset
+        with self.shard(order) as shard:
+            return shard.add(episode, order, metadata)
 
+    @contextmanager
+    def shard(self, order: int) -> Iterator[ShardWriter]:
+        """A shard at position ``order`` that holds several episodes (one source episode's variants).
+
+        Episodes added to it (:meth:`ShardWriter.add`, each with its own position, ``order`` or after)
+        go into one LeRobot dataset, so the merge reads one shard's metadata for all of them; rejected
+        positions are recorded in it (:meth:`ShardWriter.skip`). It is renamed to its final name when
+        the block ends; an exception discards all of it (a resumed run redoes the whole shard).
+        """
         if self.already_complete:
             raise SinkError(f"{self.out} is already complete")
-        spec = self._ensure_spec(episode)
-        final = self.shard_dir(order)
-        shard = self.shards_dir / f".{order:08d}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
-        # The streaming encoder closes each video with FFmpeg's INFO summary (libx264 prints a dozen lines).
-        with ffmpeg_errors_only():
-            try:
-                dataset = LeRobotDataset.create(
-                    repo_id=spec.repo_id,
-                    fps=spec.fps,
-                    features={k: {**v, "shape": tuple(v["shape"])} for k, v in spec.features.items()},
-                    root=shard,
-                    robot_type=spec.robot_type,
-                    use_videos=True,
-                    rgb_encoder=self.video.encoder(_short_side(spec)),
-                    # Frames go to the encoder as they come (no PNG per frame, no second pass to read them
-                    # back): the same decoded frames, 3.5x faster on 120 Bridge frames at 640x480.
-                    streaming_encoding=True,
-                )
-                try:
-                    count = 0
-                    for frame in episode_frames(episode, spec):
-                        dataset.add_frame(frame)
-                        count += 1
-                    dataset.save_episode()
-                finally:
-                    dataset.finalize()
-                record = {
-                    "order": order,
-                    "episode_id": episode.episode_id,
-                    "num_frames": count,
-                    "task": episode.instruction,
-                    "source": episode.provenance.source,
-                    "source_episode_index": episode.provenance.episode_index,
-                    "source_format": episode.provenance.source_format,
-                    "source_extra": dict(episode.provenance.extra),
-                    "warnings": list(episode.warnings),
-                    "calibration": {name: c.to_json() for name, c in episode.calibration.items()},
-                    "scene_id": episode.scene_id,
-                    **dict(metadata or {}),
-                }
-                _write_json_atomic(shard / SHARD_MARKER, record)
-                self._move_shard_into_place(shard, final)
-            except OSError as exc:
-                shutil.rmtree(shard, ignore_errors=True)
-                if exc.errno == errno.ENOSPC:
-                    message = _disk_full_message(self.staging, f"writing episode {episode.episode_id!r}")
-                    raise SinkError(message) from exc
-                raise SinkError(f"cannot write episode {episode.episode_id!r} to {shard}: {exc}") from exc
-            except BaseException:
-                shutil.rmtree(shard, ignore_errors=True)
-                raise
-        return count
+        writer = ShardWriter(self, order)
+        try:
+            yield writer
+        except BaseException:
+            writer.discard()
+            raise
+        writer.commit()
 
     @staticmethod
     def _move_shard_into_place(shard: Path, final: Path) -> None:
@@ -475,21 +454,21 @@ class LeRobotSink:
 
         if self.already_complete:
             return self.out
-        orders = self.finished_orders()
-        if not orders:
+        written = [(shard, records) for shard, records, _ in self._finished_shards() if records]
+        if not written:
             raise SinkError(f"no episode was written; nothing to finalize (staging folder {self.staging} kept)")
         assembling = self.staging / "assembled"
         if assembling.exists():
             shutil.rmtree(assembling)
-        shards = [self.shard_dir(order) for order in orders]
+        shards = [shard for shard, _ in written]
+        records = [record for _, shard_records in written for record in shard_records]
         started = time.perf_counter()
-        logger.info("merging %d episodes into %s", len(shards), self.out)
+        logger.info("merging %d episodes (%d shards) into %s", len(records), len(shards), self.out)
         try:
             with quiet_merge():
                 aggregate_datasets(
                     repo_ids=[self.repo_id] * len(shards), aggr_repo_id=self.repo_id, roots=shards, aggr_root=assembling
                 )
-            records = [json.loads((shard / SHARD_MARKER).read_text()) for shard in shards]
             with (assembling / PROVENANCE_FILE).open("w") as stream:
                 for index, record in enumerate(records):
                     stream.write(json.dumps({"episode_index": index, **record}, default=_json_default) + "\n")
@@ -500,13 +479,13 @@ class LeRobotSink:
             raise SinkError(f"cannot merge episodes into {assembling}: {exc}") from exc
         try:
             check = LeRobotDataset(self.repo_id, root=assembling)
-            if check.meta.total_episodes != len(shards):
-                raise SinkError(f"merged dataset holds {check.meta.total_episodes} episodes, expected {len(shards)}")
+            if check.meta.total_episodes != len(records):
+                raise SinkError(f"merged dataset holds {check.meta.total_episodes} episodes, expected {len(records)}")
         except SinkError:
             raise
         except Exception as exc:  # lerobot raises many kinds; any of them means "not valid"
             raise SinkError(f"merged dataset in {assembling} does not load: {exc}") from exc
-        logger.info("merged %d episodes in %.1f s", len(shards), time.perf_counter() - started)
+        logger.info("merged %d episodes in %.1f s", len(records), time.perf_counter() - started)
         self._move_into_place(assembling)
         shutil.rmtree(self.staging, ignore_errors=True)
         return self.out
@@ -520,6 +499,114 @@ class LeRobotSink:
         self.out.parent.mkdir(parents=True, exist_ok=True)
         shutil.move(str(assembled), str(self.out))
         shutil.rmtree(old, ignore_errors=True)
+
+
+class ShardWriter:
+    """One shard being written: episodes go into one LeRobot dataset under a temporary name.
+
+    Made by :meth:`LeRobotSink.shard`, which commits or discards it. :meth:`add` may run on another thread
+    than the one that made it, one call at a time.
+    """
+
+    def __init__(self, sink: LeRobotSink, order: int) -> None:
+        self.sink = sink
+        self.final = sink.shard_dir(order)
+        self.path = sink.shards_dir / f".{order:08d}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+        self.records: list[dict] = []
+        self.skipped: list[dict] = []
+        self._dataset: object | None = None
+
+    def add(self, episode: Episode, order: int, metadata: Mapping[str, object] | None = None) -> int:
+        """Append ``episode`` at position ``order``; returns its number of frames.
+
+        Raises:
+            EpisodeError: The episode does not fit the dataset or its frames cannot be decoded.
+            SinkError: The disk is full or the folder is not writable.
+            (Either way the shard is discarded, with the episodes added before.)
+        """
+        from lerobot.datasets import LeRobotDataset
+
+        spec = self.sink._ensure_spec(episode)
+        # The streaming encoder closes each video with FFmpeg's INFO summary (libx264 prints a dozen lines).
+        with ffmpeg_errors_only():
+            try:
+                if self._dataset is None:
+                    self._dataset = LeRobotDataset.create(
+                        repo_id=spec.repo_id,
+                        fps=spec.fps,
+                        features={k: {**v, "shape": tuple(v["shape"])} for k, v in spec.features.items()},
+                        root=self.path,
+                        robot_type=spec.robot_type,
+                        use_videos=True,
+                        rgb_encoder=self.sink.video.encoder(_short_side(spec)),
+                        # Frames go to the encoder as they come (no PNG per frame, no second pass to read them
+                        # back): the same decoded frames, 3.5x faster on 120 Bridge frames at 640x480.
+                        streaming_encoding=True,
+                    )
+                count = 0
+                for frame in episode_frames(episode, spec):
+                    self._dataset.add_frame(frame)  # type: ignore[attr-defined]
+                    count += 1
+                self._dataset.save_episode()  # type: ignore[attr-defined]
+            except OSError as exc:
+                self.discard()
+                if exc.errno == errno.ENOSPC:
+                    raise SinkError(
+                        _disk_full_message(self.sink.staging, f"writing episode {episode.episode_id!r}")
+                    ) from exc
+                raise SinkError(f"cannot write episode {episode.episode_id!r} to {self.path}: {exc}") from exc
+            except BaseException:
+                self.discard()
+                raise
+        self.records.append({
+            "order": order,
+            "episode_id": episode.episode_id,
+            "num_frames": count,
+            "task": episode.instruction,
+            "source": episode.provenance.source,
+            "source_episode_index": episode.provenance.episode_index,
+            "source_format": episode.provenance.source_format,
+            "source_extra": dict(episode.provenance.extra),
+            "warnings": list(episode.warnings),
+            "calibration": {name: c.to_json() for name, c in episode.calibration.items()},
+            "scene_id": episode.scene_id,
+            **dict(metadata or {}),
+        })  # fmt: skip
+        return count
+
+    def skip(self, order: int, record: Mapping[str, object]) -> None:
+        """Record that position ``order`` produced no episode (and why)."""
+        self.skipped.append(json.loads(json.dumps({"order": order, **dict(record)}, default=_json_default)))
+
+    def commit(self) -> None:
+        """Close the dataset, write the marker, rename the shard to its final name."""
+        try:
+            if self._dataset is not None:
+                with ffmpeg_errors_only():
+                    self._dataset.finalize()  # type: ignore[attr-defined]
+                self._dataset = None
+            self.path.mkdir(parents=True, exist_ok=True)  # a shard of skipped positions only
+            _write_json_atomic(self.path / SHARD_MARKER, {"episodes": self.records, "skipped": self.skipped})
+            self.sink._move_shard_into_place(self.path, self.final)
+        except OSError as exc:
+            self.discard()
+            if exc.errno == errno.ENOSPC:
+                raise SinkError(_disk_full_message(self.sink.staging, f"closing shard {self.final.name}")) from exc
+            raise SinkError(f"cannot write shard {self.path}: {exc}") from exc
+        except BaseException:
+            self.discard()
+            raise
+
+    def discard(self) -> None:
+        """Drop the shard and everything added to it."""
+        if self._dataset is not None:
+            dataset, self._dataset = self._dataset, None
+            try:
+                with ffmpeg_errors_only():
+                    dataset.finalize()  # type: ignore[attr-defined]  # closes its writers and encoder threads
+            except Exception:  # the shard is dropped either way
+                logger.debug("closing a discarded shard failed", exc_info=True)
+        shutil.rmtree(self.path, ignore_errors=True)
 
 
 def read_provenance(root: str | Path) -> list[dict]:
