@@ -6,7 +6,7 @@ run's ``setup``, and reuses it for every job of that run it is given. A task tha
 worker process dies (killed, out of memory, its node lost), is retried by Ray up to ``max_retries``
 times; a job that still fails is reported in :class:`~rebot_lerobot.executor.JobsFailedError` once every
 other job's result has been yielded. Jobs therefore must be idempotent: the pipeline's are (an
-episode's shards are named by their position and written under a temporary name, so a retry, or a
+episode's shard is named by its position and written under a temporary name, so a retry, or a
 duplicate attempt, never leaves a second copy, see :mod:`rebot_lerobot.sinks.lerobot`).
 
 Ray is an optional dependency (``pip install 'rebot-lerobot[ray]'``), imported only when a
