@@ -75,25 +75,33 @@ def quiet_libraries() -> None:
 MALLOC_ARENAS = 2
 """glibc heap arenas a process may make (``MALLOC_ARENA_MAX``; a user's own setting wins)."""
 
+MALLOC_MMAP_THRESHOLD_BYTES = 1 << 20
+"""Blocks from this size up are mapped on their own and given back when freed (``MALLOC_MMAP_THRESHOLD_``;
+a user's own setting wins)."""
 
-def limit_malloc_arenas() -> None:
-    """Cap glibc's heap arenas for this process and the workers it starts.
+
+def tune_malloc() -> None:
+    """Keep a long run's memory flat: cap glibc's heap arenas, and fix its mmap threshold.
 
     glibc gives threads that allocate at once their own arenas (up to 8 per core), and freed frames
-    scattered over many arenas are not given back: a push's peak memory grew with its length (the
-    encoder's, the writer's and the kernels' threads each allocating frames). ``benchmarks/memory.py``,
-    1 worker, 1 / 4 / 16 episodes: 1334 / 1662 / 1847 MB uncapped; 1314 / 1599 / 1712 MB with this
-    call; 1334 / 1511 / 1600 MB with ``MALLOC_ARENA_MAX=2`` set before Python starts (glibc reads it at
-    start, so the arenas made while importing are capped too). Set in the environment (spawned workers
-    read it at start) and, for this already running process, through ``mallopt``; a no-op off glibc.
+    scattered over many arenas are not given back. And by default its mmap threshold rises each time a
+    mapped block is freed (up to 32 MB), so after the first frames are freed the next ones come from the
+    heap, where they fragment and stay: a push's peak memory grew over its first episodes. With the
+    threshold fixed (which also stops it moving) every array of 1 MB or more is mapped and unmapped.
+    ``benchmarks/memory.py``-style runs of ``push`` (1 worker, 1 / 4 / 16 sample episodes, peak RSS):
+    1334 / 1662 / 1847 MB untuned; 1270 / 1457 / 1702 MB with ``MALLOC_ARENA_MAX=2``; 1244 / 1290 / 1306 MB
+    with ``MALLOC_MMAP_THRESHOLD_`` = 1 MB as well. Set in the environment (spawned workers read it at
+    start) and, for this already running process, through ``mallopt``; a no-op off glibc.
     """
     import ctypes
     import os
 
     os.environ.setdefault("MALLOC_ARENA_MAX", str(MALLOC_ARENAS))
+    os.environ.setdefault("MALLOC_MMAP_THRESHOLD_", str(MALLOC_MMAP_THRESHOLD_BYTES))
     try:
         libc = ctypes.CDLL("libc.so.6")
     except OSError:
         return
-    m_arena_max = -8  # <malloc.h>
+    m_mmap_threshold, m_arena_max = -3, -8  # <malloc.h>
     libc.mallopt(m_arena_max, int(os.environ["MALLOC_ARENA_MAX"]))
+    libc.mallopt(m_mmap_threshold, int(os.environ["MALLOC_MMAP_THRESHOLD_"]))

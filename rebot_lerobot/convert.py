@@ -22,7 +22,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from rebot_lerobot.cli import limit_malloc_arenas, quiet_libraries
+from rebot_lerobot.cli import quiet_libraries, tune_malloc
 from rebot_lerobot.errors import EpisodeError, RebotError
 from rebot_lerobot.sinks.hub import push_and_report
 from rebot_lerobot.sinks.lerobot import LeRobotSink, VideoSettings, WriteMode
@@ -161,7 +161,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     quiet_libraries()
-    limit_malloc_arenas()
+    tune_malloc()
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     mode: WriteMode = "overwrite" if args.overwrite else "resume" if args.resume else "new"
     try:

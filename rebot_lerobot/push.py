@@ -24,7 +24,7 @@ import logging
 import sys
 from collections.abc import Sequence
 
-from rebot_lerobot.cli import add_config_arguments, config_overrides, limit_malloc_arenas, quiet_libraries
+from rebot_lerobot.cli import add_config_arguments, config_overrides, quiet_libraries, tune_malloc
 from rebot_lerobot.config import SynthConfig
 from rebot_lerobot.errors import RebotError
 from rebot_lerobot.pipeline import run
@@ -61,7 +61,7 @@ def config_from_args(args: argparse.Namespace) -> SynthConfig:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     quiet_libraries()
-    limit_malloc_arenas()
+    tune_malloc()
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     try:
         config = config_from_args(args)
