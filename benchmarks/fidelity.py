@@ -79,6 +79,7 @@ class CompositeOptions:
     tracking: str = "state"
     shadow_strength: float = 0.25
     appearance_match: bool = False
+    layer_mesh_faces: int = 2000
 
 
 NEW_OBJECTS = {"widowx": "green_cube,cylinder:0.018x0.05:yellow", "panda": "cube:0.05:green,cylinder:0.025x0.08:blue"}

@@ -109,6 +109,11 @@ class SynthConfig:
     )  # fmt: skip
     shadow_strength: float = option(0.25, help="contact shadow darkness, 0 = off (default 0.25)")
     appearance_match: bool = option(False, help="match the sim layer's colours to the real robot's")
+    layer_mesh_faces: int = option(
+        2000, help="draw the composited robot with its visual meshes simplified to at most this many faces "
+        "each (physics unchanged; DROID's Panda: 198k -> 71k faces, 2x faster on a CPU renderer); 0 = the "
+        "meshes as they are (default 2000)",
+    )  # fmt: skip
     vcodec: str = option("libsvtav1", help="video codec (default libsvtav1)")
     crf: int | None = option(help="video quality (default: lerobot's, lower for small frames)")
 
@@ -123,6 +128,8 @@ class SynthConfig:
             raise PipelineError(f"per_episode must be >= 1, got {self.per_episode}")
         if self.workers < 1:
             raise PipelineError(f"workers must be >= 1, got {self.workers}")
+        if self.layer_mesh_faces < 0 or 0 < self.layer_mesh_faces < 100:
+            raise PipelineError(f"layer_mesh_faces must be 0 (off) or >= 100, got {self.layer_mesh_faces}")
         if self.executor not in EXECUTORS:
             raise PipelineError(f"executor must be one of {EXECUTORS}, got {self.executor!r}")
         if self.ray_address is not None and self.executor != "ray":

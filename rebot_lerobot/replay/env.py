@@ -175,6 +175,8 @@ class ReplayEnv(gym.Env):
             every object, and costs about 0.9 s on a DROID episode); ``table_height_m`` is then unused.
         validation: Thresholds for :meth:`replay`.
         render_mode: Only ``"rgb_array"``.
+        max_visual_faces: Simplify the robot's visual-only meshes to at most this many faces each for
+            rendering (``SceneConfig.max_visual_faces``; physics unchanged); ``None`` keeps them.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 5}
@@ -199,6 +201,7 @@ class ReplayEnv(gym.Env):
         plan: ReplayPlan | None = None,
         validation: ValidationConfig | None = None,
         render_mode: str | None = "rgb_array",
+        max_visual_faces: int | None = None,
     ) -> None:
         if episode is None:
             if dataset is None:
@@ -249,6 +252,7 @@ class ReplayEnv(gym.Env):
                 table_height_m=self.plan.table_height_m,
                 objects=placed,
                 table_texture=table_texture,
+                max_visual_faces=max_visual_faces,
                 **_table_extent(self.plan),
             )
         )

@@ -42,6 +42,7 @@ class VariantOptions(Protocol):
     tracking: str
     shadow_strength: float
     appearance_match: bool
+    layer_mesh_faces: int
 
 
 @dataclass(frozen=True)
@@ -117,7 +118,7 @@ def synthesize_variant(
     """
     env = ReplayEnv(
         episode, object=variant.object, container=variant.container, cameras=cameras, tracking=config.tracking,
-        obs_mode="state", randomize_object=True, plan=plan,
+        obs_mode="state", randomize_object=True, plan=plan, max_visual_faces=config.layer_mesh_faces or None,
     )  # fmt: skip
     # The physics runs first with the state of every frame saved; only an accepted replay is rendered
     # (rendering is ~90% of a variant's replay, and validation rejects many variants).

@@ -30,6 +30,7 @@ import mujoco
 import numpy as np
 
 from rebot_lerobot.errors import RebotError
+from rebot_lerobot.twin.render_meshes import simplify_visual_meshes
 
 
 class RobotError(RebotError, ValueError):
@@ -52,7 +53,8 @@ class RobotSpec:
         finger_bodies: Bodies whose contacts count as "in the gripper".
         gripper_bodies: Other gripper bodies that may touch the table (palm, linkages).
         home_qpos: Arm joint positions (rad) to start IK from.
-        build: Function returning the robot's ``MjSpec`` with ``ee`` and ``tcp`` sites added.
+        build: Function returning the robot's ``MjSpec`` with ``ee`` and ``tcp`` sites added; its argument,
+            where not ``None``, caps the faces of each visual-only mesh (simplified for rendering).
     """
 
     robot_type: str
@@ -65,7 +67,7 @@ class RobotSpec:
     max_opening_m: float
     finger_bodies: tuple[str, ...]
     home_qpos: tuple[float, ...]
-    build: Callable[[], mujoco.MjSpec] = field(repr=False)
+    build: Callable[[int | None], mujoco.MjSpec] = field(repr=False)
     gripper_bodies: tuple[str, ...] = ()
     ee_site: str = "ee"
     tcp_site: str = "tcp"
@@ -76,15 +78,20 @@ class RobotSpec:
         return self.gripper_ctrl_open + closure * (self.gripper_ctrl_closed - self.gripper_ctrl_open)
 
 
-def _menagerie_spec(name: str, entry: str) -> mujoco.MjSpec:
+def _menagerie_spec(name: str, entry: str, max_visual_faces: int | None = None) -> mujoco.MjSpec:
+    """A menagerie model's spec; with ``max_visual_faces``, its visual-only meshes simplified to that many
+    faces (:mod:`rebot_lerobot.twin.render_meshes`)."""
     import mujoco_menagerie
 
     try:
-        return mujoco_menagerie.get(name).spec(entry)
+        spec = mujoco_menagerie.get(name).spec(entry)
     except Exception as exc:  # download or registry errors
         root = os.environ.get("MENAGERIE_ROOT")
         hint = f" (MENAGERIE_ROOT={root})" if root else " (set MENAGERIE_ROOT to an offline copy when offline)"
         raise RobotError(f"cannot load menagerie model {name}/{entry}{hint}: {exc}") from exc
+    if max_visual_faces is not None:
+        simplify_visual_meshes(spec, max_visual_faces)
+    return spec
 
 
 def _enable_gravity_compensation(spec: mujoco.MjSpec) -> None:
@@ -111,8 +118,8 @@ WIDOWX_EE_QUAT_WXYZ = (0.0, np.sqrt(0.5), 0.0, np.sqrt(0.5))
 """Site orientation so that the site frame is Bridge's end-effector frame: R = [[0,0,1],[0,-1,0],[1,0,0]]."""
 
 
-def _build_widowx() -> mujoco.MjSpec:
-    spec = _menagerie_spec("trossen_wx250s", "wx250s")
+def _build_widowx(max_visual_faces: int | None = None) -> mujoco.MjSpec:
+    spec = _menagerie_spec("trossen_wx250s", "wx250s", max_visual_faces)
     gripper = spec.body("wx250s/gripper_link")
     gripper.add_site(
         name="ee", pos=[WIDOWX_EE_OFFSET_M, 0, 0], quat=list(WIDOWX_EE_QUAT_WXYZ), size=[0.004] * 3, group=SITE_GROUP
@@ -148,9 +155,9 @@ DROID_EE_QUAT_WXYZ = (1.0, 0.0, 0.0, 0.0)
 """DROID's cartesian orientation is ``link7``'s axes (measured: the ``hand`` body is turned 45 deg from it)."""
 
 
-def _build_panda_robotiq() -> mujoco.MjSpec:
-    spec = _menagerie_spec("franka_emika_panda", "panda_nohand")
-    gripper = _menagerie_spec("robotiq_2f85", "2f85")
+def _build_panda_robotiq(max_visual_faces: int | None = None) -> mujoco.MjSpec:
+    spec = _menagerie_spec("franka_emika_panda", "panda_nohand", max_visual_faces)
+    gripper = _menagerie_spec("robotiq_2f85", "2f85", max_visual_faces)
     link7 = spec.body("link7")
     link7.add_site(
         name="ee", pos=list(PANDA_HAND_POS), quat=list(DROID_EE_QUAT_WXYZ), size=[0.004] * 3, group=SITE_GROUP

@@ -57,6 +57,9 @@ class SceneConfig:
         table_rgba: Table colour (only seen in twin renders, never composited).
         table_texture: Give the table a procedural wood-like texture (the self-generated sample
             episodes use it as their "real" scene).
+        max_visual_faces: Where given, the robot's visual-only meshes are simplified to at most this many
+            faces each (:mod:`rebot_lerobot.twin.render_meshes`; physics unchanged): for layers rendered
+            on a CPU. ``None`` keeps the meshes as they are.
     """
 
     robot_type: str
@@ -68,6 +71,7 @@ class SceneConfig:
     timestep_s: float = 0.002
     table_rgba: tuple[float, float, float, float] = (0.55, 0.5, 0.45, 1.0)
     table_texture: bool = False
+    max_visual_faces: int | None = None
 
 
 def camera_pose_mujoco(calibration: CameraCalibration) -> tuple[np.ndarray, np.ndarray]:
@@ -139,7 +143,7 @@ def build_spec(config: SceneConfig) -> tuple[mujoco.MjSpec, RobotSpec, str]:
         material=material,
     )
 
-    robot_model = robot.build()
+    robot_model = robot.build(config.max_visual_faces)
     # attach() keeps the parent's options and warns when they differ: make them agree.
     robot_model.option.cone = spec.option.cone
     robot_model.option.integrator = spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
