@@ -109,7 +109,8 @@ def stage_seconds(summary: RunSummary) -> dict[str, float]:
 
 
 def floor_seconds(source: Path, summary: RunSummary) -> dict[str, float]:
-    """Decode every source frame of the composited cameras, and one RGB render pass per output frame."""
+    """Decode every source frame of the composited cameras, and one render pass per output frame and camera
+    (``Scene.render_layer``: colour and depth read together, the layer the pipeline composites)."""
     from rebot_lerobot.calibrate.cameras import fit_to_frames
     from rebot_lerobot.replay.env import ReplayEnv, default_cameras
     from rebot_lerobot.sources.lerobot import LeRobotSource
@@ -128,20 +129,17 @@ def floor_seconds(source: Path, summary: RunSummary) -> dict[str, float]:
             np.stack(list(episode.cameras[name]))
         decode += time.perf_counter() - started
         if len(render_per_frame) < 40:
-            env = ReplayEnv(episode, object="green_cube", cameras=cameras, obs_mode="state")
+            # The scene as the pipeline draws its layers (simplified visual meshes, one colour + depth pass).
+            env = ReplayEnv(episode, object="green_cube", cameras=cameras, obs_mode="state",
+                            max_visual_faces=SynthConfig.layer_mesh_faces or None)  # fmt: skip
             env.reset(seed=0)
             for name in cameras:
-                env.scene.render(name, hide_table=True)  # renderer creation is not per frame
-                env.scene.render(name, hide_table=True, rgb=False)
+                env.scene.render_layer(name)  # renderer creation is not per frame
                 for _ in range(10):
                     started = time.perf_counter()
-                    env.scene.render(name, hide_table=True)
-                    both = time.perf_counter() - started
-                    started = time.perf_counter()
-                    env.scene.render(name, hide_table=True, rgb=False)
-                    render_per_frame.append(both - (time.perf_counter() - started))
+                    env.scene.render_layer(name)
+                    render_per_frame.append(time.perf_counter() - started)
             env.close()
-    # The RGB pass alone (RGB + masks minus masks): the floor is a lower bound on what the output needs.
     render_one_pass = statistics.median(render_per_frame) * summary.frames
     return {"decode": round(decode, 2), "render": round(render_one_pass, 2), "cameras": cameras_per_frame}
 
