@@ -70,6 +70,9 @@ format: setup
 DEMO_OUT ?= outputs/demo
 DEMO_OBJECTS_SHARED ?= carrot,green_cube,coke_can
 DEMO_OBJECTS_GENERATED ?= green_cube,can,cube:0.035:blue
+# Two worker processes: the cold job is registration-bound and per episode (99.9 s against 151.2 s with one on
+# this 2-core machine, benchmarks/throughput.py), at about twice the memory (two processes of ~1.3 GB).
+DEMO_WORKERS ?= 2
 demo: setup
 	@set -e; \
 	if [ -d "$(SHARED)/data/bridge_v2" ]; then \
@@ -82,7 +85,7 @@ demo: setup
 		objects=$(DEMO_OBJECTS_GENERATED); \
 	fi; \
 	$(PY) -m rebot_lerobot.push --source $(DEMO_OUT)/source --objects $$objects --per-episode 3 \
-		--out $(DEMO_OUT)/rebot --report $(DEMO_OUT)/report --overwrite; \
+		--workers $(DEMO_WORKERS) --out $(DEMO_OUT)/rebot --report $(DEMO_OUT)/report --overwrite; \
 	echo "dataset: $(DEMO_OUT)/rebot   report: $(DEMO_OUT)/report/index.html"
 
 clean:
