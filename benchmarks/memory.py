@@ -22,6 +22,7 @@ from pathlib import Path
 
 import psutil
 
+from rebot_lerobot.cli import quiet_libraries
 from rebot_lerobot.sample import write_sample_dataset
 
 
@@ -52,6 +53,7 @@ def main() -> None:
     parser.add_argument("--workers", type=int, nargs="*", default=[1, 2])
     parser.add_argument("--episodes", type=int, nargs="*", default=[1, 4, 16])
     args = parser.parse_args()
+    quiet_libraries()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         source = write_sample_dataset(Path(tmp) / "sample", num_episodes=max(args.episodes))

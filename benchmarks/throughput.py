@@ -23,13 +23,14 @@ Prints a table and, last, one line of JSON with every figure::
 
     MENAGERIE_ROOT=../shared/menagerie MUJOCO_GL=egl HF_HUB_OFFLINE=1 \\
         .venv/bin/python benchmarks/throughput.py [--jobs bridge droid] [--workers 1 2] [--k-split] \\
-        [--executor local ray]
+        [--executor local ray] [--keep DIR [--warm-only]]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import statistics
 import tempfile
 import time
@@ -179,6 +180,9 @@ def main() -> None:
     parser.add_argument("--workers", type=int, nargs="*", default=[1, 2])
     parser.add_argument("--k-split", action="store_true", help="also K = 1, 3, 8 on one source episode, warm")
     parser.add_argument("--keep", type=Path, default=None, help="keep outputs here (default: a temporary folder)")
+    parser.add_argument("--warm-only", action="store_true",
+                        help="with --keep: only the warm runs, on the source and caches that an earlier run with "
+                        "the same --keep left (registration takes minutes)")  # fmt: skip
     parser.add_argument("--executor", nargs="*", default=["local"], choices=("local", "ray"),
                         help="executors to run each job on (default local); ray: a local Ray instance with "
                         "--workers CPUs, or --ray-address")  # fmt: skip
@@ -193,13 +197,22 @@ def main() -> None:
         root = args.keep or Path(tmp)
         root.mkdir(parents=True, exist_ok=True)
         for job in jobs:
-            source = convert_source(job, root)
+            if args.warm_only:
+                if args.keep is None or not (root / f"{job}_source" / "meta" / "info.json").is_file():
+                    raise SystemExit(f"--warm-only needs --keep with an earlier run's {job}_source and caches in it")
+                source = root / f"{job}_source"
+            else:
+                source = convert_source(job, root)
             for executor, workers in [(e, w) for e in args.executor for w in args.workers]:
                 if executor == "ray":
                     start_ray(workers, args.ray_address)
                 cache = root / f"{job}_{executor}_cache_w{workers}"
-                for mode in ("cold", "warm"):
+                for mode in ("warm",) if args.warm_only else ("cold", "warm"):
                     out = root / f"{job}_{executor}_{mode}_w{workers}"
+                    if args.warm_only:
+                        if not cache.is_dir():
+                            raise SystemExit(f"--warm-only: no cache {cache} from an earlier run")
+                        shutil.rmtree(out, ignore_errors=True)
                     summary = synth(job, source, out, cache, workers, executor=executor, ray_address=args.ray_address)
                     rows.append(row(job, mode, workers, summary, stage_seconds(summary), executor))
                     print(f"{job} {executor} {mode} workers={workers}: {summary.line()}; stages {rows[-1]['stages']}",

@@ -71,6 +71,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--overwrite", action="store_true")
     args = parser.parse_args(argv)
+    from rebot_lerobot.cli import quiet_libraries
+
+    quiet_libraries()  # lerobot's writer prints a "Map:" bar per episode otherwise
     print(write_sample_dataset(args.out, args.episodes, args.seed, args.overwrite))
     return 0
 
