@@ -57,6 +57,8 @@ def test_masks_and_hidden_table_and_depth() -> None:
     background = ~(full["robot_mask"] | full["object_mask"])
     assert np.abs(full["rgb"][background].astype(int) - bare["rgb"][background].astype(int)).mean() > 5
     assert np.isfinite(full["depth"]).all() and 0.1 < np.median(full["depth"]) < 2.0
+    colour_only = scene.render("image_0", masks=False)
+    assert set(colour_only) == {"rgb"} and np.array_equal(colour_only["rgb"], full["rgb"])
     scene.close()
 
 

@@ -207,9 +207,9 @@ class TabletopEnv(gym.Env):
 
     def _render_frame(self, camera: str) -> np.ndarray:
         background = self.look.backgrounds.get(camera)
-        layer = self.scene.render(camera, hide_table=background is not None)
         if background is None:
-            return layer["rgb"]
+            return self.scene.render(camera, masks=False)["rgb"]  # the colour pass alone
+        layer = self.scene.render(camera, hide_table=True)
         mask = layer["robot_mask"] | layer["object_mask"]
         if self.task_scene.composite_container:
             mask = mask | layer["container_mask"]

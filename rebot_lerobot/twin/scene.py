@@ -312,6 +312,7 @@ class Scene:
         hide_table: bool = False,
         data: mujoco.MjData | None = None,
         rgb: bool = True,
+        masks: bool = True,
     ) -> dict[str, np.ndarray]:
         """Render one camera.
 
@@ -322,10 +323,11 @@ class Scene:
             data: A saved state of this scene's model to render (``copy.copy(scene.data)`` taken earlier);
                 default the current one. Lets a replay run its physics first and render only if it is kept.
             rgb: Render the colour image; ``False`` gives the masks only (one pass instead of two).
+            masks: Render the masks; ``False`` gives the colour image (and depth when asked) only.
 
         Returns:
-            ``rgb`` (H, W, 3) uint8 (when asked), ``robot_mask``, ``object_mask``, ``container_mask`` (H, W) bool,
-            and ``depth`` (H, W) float32 metres when asked.
+            ``rgb`` (H, W, 3) uint8, ``robot_mask``, ``object_mask``, ``container_mask`` (H, W) bool (each when
+            asked), and ``depth`` (H, W) float32 metres when asked.
         """
         option = mujoco.MjvOption()
         if hide_table:
@@ -337,17 +339,18 @@ class Scene:
         if rgb:
             renderer.update_scene(data, camera=cam, scene_option=option)
             out["rgb"] = renderer.render().copy()
-        renderer.enable_segmentation_rendering()
-        try:
-            renderer.update_scene(data, camera=cam)
-            seg = renderer.render()
-        finally:
-            renderer.disable_segmentation_rendering()
-        # Label lookup with 0 for "no geom" in front (a third of the time of masking ids then labels).
-        labels = self._pixel_label[np.where(seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 0] + 1, 0)]
-        out["robot_mask"] = labels == 1
-        out["object_mask"] = labels == 2
-        out["container_mask"] = labels == 3
+        if masks:
+            renderer.enable_segmentation_rendering()
+            try:
+                renderer.update_scene(data, camera=cam)
+                seg = renderer.render()
+            finally:
+                renderer.disable_segmentation_rendering()
+            # Label lookup with 0 for "no geom" in front (a third of the time of masking ids then labels).
+            labels = self._pixel_label[np.where(seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 0] + 1, 0)]
+            out["robot_mask"] = labels == 1
+            out["object_mask"] = labels == 2
+            out["container_mask"] = labels == 3
         if depth:
             renderer.enable_depth_rendering()
             try:
