@@ -1,10 +1,10 @@
 """Simplified visual meshes for the layers composited over real video: the robot in fewer triangles.
 
 DROID's Panda with its Robotiq 2F-85 draws 198k triangles of visual meshes. On a CPU renderer (EGL over
-Mesa's llvmpipe) their vertex work, not the pixels, sets the cost: about 40 ms per 320x192 colour pass,
-where the 11k-triangle WidowX takes 8 ms at 640x480. Quadric decimation (``fast-simplification``, through
-trimesh) to at most ``max_faces`` per mesh leaves the silhouette and the shading nearly as they were at
-these sizes (``tests/test_render_meshes.py`` bounds the difference). Only geoms that do not collide are
+Mesa's llvmpipe) their vertex work, not the pixels, sets the cost: 40-52 ms per 320x192 colour pass,
+where the 11k-triangle WidowX takes 7-11 ms at 640x480. Quadric decimation (``fast-simplification``, through
+trimesh) toward ``max_faces`` per mesh (198k -> 71k triangles drawn at 2000, 20-23 ms per pass) leaves the
+silhouette and the shading nearly as they were at these sizes (``tests/test_render_meshes.py`` bounds the difference). Only geoms that do not collide are
 drawn with a simplified mesh, and a body whose inertia came from its geoms keeps the one the file's meshes
 gave, so physics is unchanged.
 
@@ -36,7 +36,8 @@ def cache_dir() -> Path:
 @functools.lru_cache(maxsize=512)
 def simplified_mesh(path: str, max_faces: int) -> tuple[np.ndarray, np.ndarray] | None:
     """Vertices ``(N, 3)`` float64 (the file's units) and faces ``(M, 3)`` int32 of the mesh file at ``path``
-    decimated to at most ``max_faces`` faces; ``None`` when it has no more than that already."""
+    decimated toward ``max_faces`` faces (where its topology stops the decimation, more: the 2F-85's
+    ``base_mount`` keeps 11,658 of 21,834); ``None`` when it has no more than ``max_faces`` already."""
     data = Path(path).read_bytes()
     key = hashlib.sha1(data + f"|{max_faces}|{CACHE_VERSION}".encode()).hexdigest()
     cached = cache_dir() / f"{key}.npz"
