@@ -4,9 +4,9 @@ DROID's Panda with its Robotiq 2F-85 draws 198k triangles of visual meshes. On a
 Mesa's llvmpipe) their vertex work, not the pixels, sets the cost: 40-52 ms per 320x192 colour pass,
 where the 11k-triangle WidowX takes 7-11 ms at 640x480. Quadric decimation (``fast-simplification``, through
 trimesh) toward ``max_faces`` per mesh (198k -> 71k triangles drawn at 2000, 20-23 ms per pass) leaves the
-silhouette and the shading nearly as they were at these sizes (``tests/test_render_meshes.py`` bounds the difference). Only geoms that do not collide are
-drawn with a simplified mesh, and a body whose inertia came from its geoms keeps the one the file's meshes
-gave, so physics is unchanged.
+silhouette and the shading nearly as they were at these sizes (``tests/test_render_meshes.py`` bounds the
+difference). Only geoms that do not collide are drawn with a simplified mesh, and a body whose inertia came
+from its geoms keeps the one the file's meshes gave, so physics is unchanged.
 
 Results are cached in memory and on disk (``$REBOT_CACHE/render_meshes`` or
 ``~/.cache/rebot_lerobot/render_meshes``), keyed by the file's bytes and ``max_faces``.
