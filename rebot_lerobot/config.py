@@ -111,7 +111,7 @@ class SynthConfig:
     appearance_match: bool = option(False, help="match the sim layer's colours to the real robot's")
     layer_mesh_faces: int = option(
         2000, help="draw the composited robot with its visual meshes simplified to at most this many faces "
-        "each (physics unchanged; DROID's Panda: 198k -> 71k faces, 2x faster on a CPU renderer); 0 = the "
+        "each (physics unchanged; DROID's Panda: 198k -> 77k faces, 2x faster on a CPU renderer); 0 = the "
         "meshes as they are (default 2000)",
     )  # fmt: skip
     vcodec: str = option("libsvtav1", help="video codec (default libsvtav1)")

@@ -3,7 +3,7 @@
 DROID's Panda with its Robotiq 2F-85 draws 198k triangles of visual meshes. On a CPU renderer (EGL over
 Mesa's llvmpipe) their vertex work, not the pixels, sets the cost: 40-52 ms per 320x192 colour pass,
 where the 11k-triangle WidowX takes 7-11 ms at 640x480. Quadric decimation (``fast-simplification``, through
-trimesh) toward ``max_faces`` per mesh (198k -> 71k triangles drawn at 2000, 20-23 ms per pass) leaves the
+trimesh) toward ``max_faces`` per mesh (198k -> 77k triangles drawn at 2000, 20-23 ms per pass) leaves the
 silhouette and the shading nearly as they were at these sizes (``tests/test_render_meshes.py`` bounds the
 difference). Only geoms that do not collide are drawn with a simplified mesh, and a body whose inertia came
 from its geoms keeps the one the file's meshes gave, so physics is unchanged.
@@ -23,8 +23,11 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-CACHE_VERSION = 1
+CACHE_VERSION = 2
 """Bumped when the simplification changes, so old cache entries are not read."""
+
+MAX_AREA_CHANGE = 0.01
+"""Largest relative change of a mesh's surface area that a simplification may make (Panda links: 0.7% at most)."""
 
 
 def cache_dir() -> Path:
@@ -36,8 +39,9 @@ def cache_dir() -> Path:
 @functools.lru_cache(maxsize=512)
 def simplified_mesh(path: str, max_faces: int) -> tuple[np.ndarray, np.ndarray] | None:
     """Vertices ``(N, 3)`` float64 (the file's units) and faces ``(M, 3)`` int32 of the mesh file at ``path``
-    decimated toward ``max_faces`` faces (where its topology stops the decimation, more: the 2F-85's
-    ``base_mount`` keeps 11,658 of 21,834); ``None`` when it has no more than ``max_faces`` already."""
+    decimated to ``max_faces`` faces, or to twice, four times ... as many where fewer would change its area by
+    more than :data:`MAX_AREA_CHANGE`; ``None`` when it has no more than ``max_faces`` already or no such
+    simplification has fewer faces than it."""
     data = Path(path).read_bytes()
     key = hashlib.sha1(data + f"|{max_faces}|{CACHE_VERSION}".encode()).hexdigest()
     cached = cache_dir() / f"{key}.npz"
@@ -50,13 +54,18 @@ def simplified_mesh(path: str, max_faces: int) -> tuple[np.ndarray, np.ndarray] 
     # Menagerie's OBJ files repeat a corner for each normal and texture coordinate it has: merged by position,
     # the triangles form the connected surface decimation needs (a soup of triangles would fall apart).
     mesh.merge_vertices(merge_tex=True, merge_norm=True)
-    if len(mesh.faces) <= max_faces:
-        vertices, faces = np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int32)
-        result = None
-    else:
-        simple = mesh.simplify_quadric_decimation(face_count=max_faces)
-        vertices, faces = np.asarray(simple.vertices, dtype=np.float64), np.asarray(simple.faces, dtype=np.int32)
-        result = vertices, faces
+    vertices, faces = np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int32)
+    result = None
+    budget = max_faces
+    # Some meshes lose their shape at the budget (the 2F-85's base: -18.7% of its area at 2000 faces, -0.6% at
+    # 4000): the budget is doubled until the area stays within MAX_AREA_CHANGE, else the mesh is kept.
+    while budget < len(mesh.faces):
+        simple = mesh.simplify_quadric_decimation(face_count=budget)
+        if abs(simple.area / mesh.area - 1.0) <= MAX_AREA_CHANGE:
+            vertices, faces = np.asarray(simple.vertices, dtype=np.float64), np.asarray(simple.faces, dtype=np.int32)
+            result = vertices, faces
+            break
+        budget *= 2
     cached.parent.mkdir(parents=True, exist_ok=True)
     partial = cached.with_name(f".{cached.stem}.{uuid.uuid4().hex[:8]}.npz")  # other processes may write it too
     np.savez(partial, vertices=vertices, faces=faces)
