@@ -88,10 +88,10 @@ def tune_malloc() -> None:
     mapped block is freed (up to 32 MB), so after the first frames are freed the next ones come from the
     heap, where they fragment and stay: a push's peak memory grew over its first episodes. With the
     threshold fixed (which also stops it moving) every array of 1 MB or more is mapped and unmapped.
-    ``benchmarks/memory.py``-style runs of ``push`` (1 worker, 1 / 4 / 16 sample episodes, peak RSS):
-    1334 / 1662 / 1847 MB untuned; 1270 / 1457 / 1702 MB with ``MALLOC_ARENA_MAX=2``; 1244 / 1290 / 1306 MB
-    with ``MALLOC_MMAP_THRESHOLD_`` = 1 MB as well. Set in the environment (spawned workers read it at
-    start) and, for this already running process, through ``mallopt``; a no-op off glibc.
+    ``benchmarks/memory.py --workers 1`` (largest process, 1 / 4 / 16 sample episodes): 1334 / 1662 / 1847 MB
+    untuned, 1314 / 1599 / 1712 MB with the arena cap alone, 1246 / 1290 / 1307 MB with both. Set in the
+    environment (spawned workers read it at start) and, for this already running process, through
+    ``mallopt``; a no-op off glibc.
     """
     import ctypes
     import os

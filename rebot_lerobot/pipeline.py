@@ -97,7 +97,7 @@ def process_episode(
     outcome = EpisodeOutcome(episode.episode_id, index)
     variants = variants_for(config, position)
     first_order = position * config.per_episode
-    if sink.is_done(first_order):  # its shard, or its rejection, was written
+    if sink.is_finished(first_order):  # its shard (its variants, or their rejections) was written
         outcome.skipped = "already written"
         return outcome
     scene_cameras = scenes.cameras_of(index) if scenes is not None else None
@@ -119,8 +119,9 @@ def process_episode(
     if reason is not None:
         outcome.rejected[_reason_class(reason)] += len(variants)
         record = {"episode_id": episode.episode_id, "reason": reason, "cameras": _verification(cameras)}
-        for variant in reversed(variants):  # the first position last: it marks the episode done
-            sink.mark_skipped(first_order + variant.index, record)
+        with sink.shard(first_order) as shard:  # a shard of rejections only: the episode is done
+            for variant in variants:
+                shard.skip(first_order + variant.index, record)
         outcome.report = {"episode_id": episode.episode_id, "instruction": episode.instruction, "reason": reason,
                           "cameras": record["cameras"], "variants": []}  # fmt: skip
         outcome.seconds, outcome.stage_seconds = time.perf_counter() - started, stage_seconds_since(totals)

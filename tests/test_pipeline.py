@@ -400,7 +400,7 @@ def test_an_episode_whose_camera_cannot_be_verified_is_written_only_if_allowed(
     printed = capsys.readouterr().out
     assert code == 2 and not is_lerobot_dataset(out)
     assert "synthesized 0, rejected 1 (uncalibrated camera: image_0 failed its check: 1)" in printed
-    (skipped,) = [json.loads(p.read_text()) for p in staging_dir_for(out).glob("shards/*.skipped.json")]
+    (skipped,) = LeRobotSink(out, mode="resume").skipped_records()
     assert skipped["reason"].startswith("uncalibrated camera: image_0 failed its check (preset simplerenv_bridge: ")
     assert "registration not confident" in skipped["reason"] and "--allow-guess-cameras" in skipped["reason"]
     assert skipped["cameras"]["image_0"]["verified"] is False

@@ -227,7 +227,7 @@ def test_a_shard_of_several_episodes_merges_like_one_shard_each(bridge_samples: 
         shard.skip(1, {"episode_id": episodes[1].episode_id, "reason": "object left the gripper"})
         shard.add(episodes[2], 2, {"variant": 2})
     grouped.write(episodes[3], 3)
-    assert grouped.finished_orders() == [0, 2, 3] and grouped.is_done(0) and not grouped.is_done(1)
+    assert grouped.finished_orders() == [0, 2, 3] and grouped.is_finished(0) and not grouped.is_finished(1)
     assert [(r["order"], r["reason"]) for r in grouped.skipped_records()] == [(1, "object left the gripper")]
     assert len(list(grouped.shards_dir.iterdir())) == 2
     grouped.finalize()

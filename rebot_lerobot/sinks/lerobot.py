@@ -10,9 +10,10 @@ only then is renamed to ``shards/<order>/``: a shard under its final name is alw
 two attempts write the same episode (a retried task whose first attempt was not dead after all), the
 first rename wins and the other copy is dropped. :meth:`LeRobotSink.finalize` merges the finished
 shards in order with lerobot's ``aggregate_datasets`` (videos are concatenated by stream copy, not
-re-encoded; each shard's metadata is loaded, ~0.4 s a shard whatever its size: hence shards of several
-episodes), writes their markers as ``meta/rebot_episodes.jsonl`` (one record per merged episode, with
-its episode index), checks that the result loads, and only then moves it to ``<out>``.
+re-encoded; each shard's metadata is loaded through ``datasets``: 0.10-0.15 s for a shard of one Bridge
+episode and the same for three, hence shards of several episodes), writes their markers as
+``meta/rebot_episodes.jsonl`` (one record per merged episode, with its episode index), checks that the
+result loads, and only then moves it to ``<out>``.
 
 Consequences:
     * An interrupted run never leaves anything at ``<out>``: at worst a staging folder, which
@@ -342,24 +343,13 @@ class LeRobotSink:
 
     def is_finished(self, order: int) -> bool:
         """Whether the shard at position ``order`` was written (by this or an earlier run): its episode, or
-        the episodes of the positions it was opened for (:meth:`shard`)."""
+        what became of the positions it was opened for (:meth:`shard`: episodes, and rejections): a resumed
+        run need not redo it."""
         return self.already_complete or (self.shard_dir(order) / SHARD_MARKER).is_file()
 
-    def is_done(self, order: int) -> bool:
-        """Finished, or recorded as skipped (a rejected replay): a resumed run need not redo it."""
-        return self.is_finished(order) or (self.shards_dir / f"{order:08d}.skipped.json").is_file()
-
-    def mark_skipped(self, order: int, record: Mapping[str, object]) -> None:
-        """Record that position ``order`` produced no episode (and why), for resume and reports."""
-        _write_json_atomic(self.shards_dir / f"{order:08d}.skipped.json", {"order": order, **dict(record)})
-
     def skipped_records(self) -> list[dict]:
-        """Positions that produced no episode, with why: marked alone or recorded in a shard."""
-        if not self.shards_dir.is_dir():
-            return []
-        alone = [json.loads(p.read_text()) for p in sorted(self.shards_dir.glob("*.skipped.json"))]
-        in_shards = [record for _, _, skipped in self._finished_shards() for record in skipped]
-        return sorted(alone + in_shards, key=lambda record: record["order"])
+        """Positions that produced no episode, with why (:meth:`ShardWriter.skip`), in order."""
+        return sorted((r for _, _, skipped in self._finished_shards() for r in skipped), key=lambda r: r["order"])
 
     def finished_orders(self) -> list[int]:
         """Positions of the episodes written so far (by this or an earlier run), in order."""

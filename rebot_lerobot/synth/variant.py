@@ -157,15 +157,15 @@ def synthesize_variant(
         return None, result, metadata
     composited: dict[str, ArrayFrames] = {}
     for name, calibration in cameras.items():
-        config_c = CompositeConfig(shadow_strength=config.shadow_strength)
         out = np.empty_like(real[name])
+        gain = None
         if config.appearance_match:
             # The gain needs the robot apart from the object: the segmentation pass, on the first frame only.
             with stage("variant render"):
                 first = env.scene.render(name, hide_table=True, data=states[0])
             robot = first["robot_mask"] | first["container_mask"]
-            gain = appearance_gain(first["rgb"], robot, real[name][0], robot)
-            config_c = CompositeConfig(shadow_strength=config.shadow_strength, colour_gain=tuple(gain))
+            gain = tuple(appearance_gain(first["rgb"], robot, real[name][0], robot))
+        config_c = CompositeConfig(shadow_strength=config.shadow_strength, colour_gain=gain)
         for t, state in enumerate(states):
             with stage("variant render"):
                 rgb, mask = env.scene.render_layer(name, data=state)  # one pass: colour and depth

@@ -110,8 +110,8 @@ def simplify_visual_meshes(spec: mujoco.MjSpec, max_faces: int) -> int:
             for geom in drawn[mesh.name]:
                 geom.meshname = target.name
         target.file = ""
-        target.uservert = vertices.ravel().tolist()
-        target.userface = faces.ravel().tolist()
+        target.uservert = vertices.ravel()
+        target.userface = faces.ravel()
         simplified += 1
     return simplified
 

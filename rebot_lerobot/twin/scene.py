@@ -1,6 +1,6 @@
 """Assemble robot + table + lights + cameras + objects into one MuJoCo model, and render it.
 
-The scene owns its renderers: one per camera, created on first use and reused for every frame,
+The scene owns its renderers: one per image size, created on first use and reused for every frame,
 with shadows, reflections and the skybox off (they cost 8x and must not leak into layers that are
 composited over a real background). :meth:`Scene.render` returns RGB, per-pixel robot / object /
 container masks from MuJoCo's segmentation pass and, optionally, metric depth; :meth:`Scene.render_layer`
@@ -214,6 +214,8 @@ class Scene:
         ]
         self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
         self._rays: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        table = model.geom("table")
+        self._table_box = (table.pos - table.size, table.pos + table.size)  # axis-aligned, world frame, metres
         self.reset()
 
     def _geom_labels(self) -> np.ndarray:
@@ -393,7 +395,7 @@ class Scene:
         rows, cols = np.nonzero(drawn)
         depth_m = self._metric_depth(depth_buffer[rows, cols])
         origin, rays = self._world_rays(camera)
-        lower, upper = self._table_box()
+        lower, upper = self._table_box
         if origin[2] > upper[2]:  # seen from above, only points below the top can be behind the box
             low = origin[2] + depth_m * rays[rows, cols, 2] < upper[2]
             rows, cols, depth_m = rows[low], cols[low], depth_m[low]
@@ -422,11 +424,6 @@ class Scene:
             camera_rays = np.stack([x, y, np.ones_like(x)], axis=-1)
             self._rays[camera] = (pose[:3, 3].copy(), camera_rays @ pose[:3, :3].T)
         return self._rays[camera]
-
-    def _table_box(self) -> tuple[np.ndarray, np.ndarray]:
-        """The table's axis-aligned box (lower, upper corners), metres, world frame."""
-        table = self.model.geom("table")
-        return table.pos - table.size, table.pos + table.size
 
     def close(self) -> None:
         for renderer in self._renderers.values():
