@@ -23,8 +23,10 @@ where the variant put it (the pipeline's own seeded +-5 mm / +-15 degree jitter)
 * registration: camera position (cm), rotation (degrees), focal (%), time offset (frames; truth 0);
 * which stage costs what: ``oracle``, the pipeline's own replay + composite (``synth.variant``) with the
   TRUE camera over the TRUE background (registration and background removal perfect), scored like the
-  synthetic video; and ``no_cast_shadow``, the ground truth's background region against the true
-  background (the robot's and object's cast shadows, which the composite does not draw, alone);
+  synthetic video (with the light push fitted); and ``no_cast_shadow``, the ground truth's background
+  region against the true background (what the robot's and object's cast shadows cost when none is drawn);
+* light: the angle between the light push fitted (``synth.lighting``) and the true key light, seen from
+  the workspace centre (degrees; NaN where no light was fitted), and the fraction of the darkening it explains;
 * replay: the object's pose in the gripper (``tcp`` frame) over the carry (grasp to release), pipeline
   replay vs ground truth: position (mm) and rotation (degrees), median over the frames.
 
@@ -55,6 +57,7 @@ from image_metrics import psnr, psnr_from, squared_error, ssim
 
 from rebot_lerobot.background.cache import BackgroundCache, BackgroundStage
 from rebot_lerobot.background.twin_guided import TwinGuidedSegmenter
+from rebot_lerobot.calibrate.light import LightEstimate
 from rebot_lerobot.camera import CameraCalibration, pose_error
 from rebot_lerobot.cli import quiet_libraries
 from rebot_lerobot.labscene import (
@@ -152,8 +155,15 @@ def score_episode(
     carry_deg = float(np.degrees(np.median([rotation_error_rad(r[:3, :3], np.eye(3)) for r in relative])))
     oracle_episode = dataclasses.replace(real_episode, calibration={})  # type: ignore[type-var]
     true_backgrounds = {c: np.broadcast_to(b, gt.frames[c].shape).copy() for c, b in gt.background.items()}
+    light = LightEstimate.from_json(extra["light"]) if extra.get("light") else None
     oracle, _, _ = synthesize_variant(oracle_episode, Variant(0, obj, None, seed), layout.cameras, true_backgrounds,
-                                      true_backgrounds, CompositeOptions())  # fmt: skip
+                                      true_backgrounds, CompositeOptions(), light=light)  # fmt: skip
+    light_error_deg = float("nan")
+    if light is not None and light.position_m is not None:
+        found_direction = np.subtract(light.position_m, light.target_m)
+        true_direction = np.subtract(layout.key_light_m, light.target_m)
+        cosine = found_direction @ true_direction / np.linalg.norm(found_direction) / np.linalg.norm(true_direction)
+        light_error_deg = float(np.degrees(np.arccos(np.clip(cosine, -1.0, 1.0))))
     stage = BackgroundStage(segmenter=TwinGuidedSegmenter(), cache=BackgroundCache(cache_root / "backgrounds"))
     rows = []
     for camera, synthetic in frames.items():
@@ -185,6 +195,8 @@ def score_episode(
             "oracle_region_psnr_db": psnr(ideal, truth_frames, region) if ideal is not None else float("nan"),
             "oracle_bg_psnr_db": psnr(ideal, truth_frames, ~region) if ideal is not None else float("nan"),
             "no_cast_shadow_psnr_db": psnr(true_bg[: len(truth_frames)], truth_frames, ~region),
+            "light_error_deg": light_error_deg,
+            "light_explained": light.explained if light is not None else float("nan"),
         })  # fmt: skip
     return rows, gt.frames
 
@@ -212,10 +224,11 @@ KEYS = ("whole_psnr_db", "whole_ssim", "region_psnr_db", "region_ssim", "bg_psnr
         "background_psnr_db", "background_removed_psnr_db", "real_vs_background_psnr_db",
         "camera_position_error_cm", "camera_rotation_error_deg", "focal_error_pct", "time_offset_frames",
         "silhouette_iou", "carry_position_error_mm", "carry_rotation_error_deg", "oracle_whole_psnr_db",
-        "oracle_region_psnr_db", "oracle_bg_psnr_db", "no_cast_shadow_psnr_db")  # fmt: skip
+        "oracle_region_psnr_db", "oracle_bg_psnr_db", "no_cast_shadow_psnr_db", "light_error_deg",
+        "light_explained")  # fmt: skip
 SHORT = ("whole dB", "SSIM", "region dB", "reg SSIM", "bg dB", "bg SSIM", "inpaint dB", "removed dB",
          "real-bg dB", "cam cm", "cam deg", "focal %", "dt fr", "IoU", "carry mm", "carry deg", "orc whole",
-         "orc region", "orc bg", "noshadow")  # fmt: skip
+         "orc region", "orc bg", "noshadow", "light deg", "light expl")  # fmt: skip
 
 
 def print_table(rows: list[dict]) -> None:

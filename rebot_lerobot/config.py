@@ -17,6 +17,7 @@ from rebot_lerobot.executor import EXECUTORS
 MODES = ("new", "overwrite", "resume")
 TRACKING = ("state", "action")
 BACKGROUNDS = ("inpaint", "none")
+LIGHTS = ("fit", "none")
 PRESETS = ("bridge", "droid")
 
 
@@ -108,6 +109,11 @@ class SynthConfig:
         "they are left out, since they would still show the original object",
     )  # fmt: skip
     shadow_strength: float = option(0.25, help="contact shadow darkness, 0 = off (default 0.25)")
+    light: str = option(
+        "fit", help="cast shadows: fit the scene's key light to the real robot's shadow in each source episode "
+        "and draw the sim robot's and object's shadow from it where the light explains the darkening "
+        "(fit, default), or none (contact shadows only)", choices=LIGHTS,
+    )  # fmt: skip
     appearance_match: bool = option(False, help="match the sim layer's colours to the real robot's")
     layer_mesh_faces: int = option(
         2000, help="draw the composited robot with its visual meshes simplified to at most this many faces "
@@ -137,7 +143,7 @@ class SynthConfig:
         if self.max_retries < 0:
             raise PipelineError(f"max_retries must be >= 0, got {self.max_retries}")
         for name, value, allowed in (("mode", self.mode, MODES), ("tracking", self.tracking, TRACKING),
-                                     ("background", self.background, BACKGROUNDS)):  # fmt: skip
+                                     ("background", self.background, BACKGROUNDS), ("light", self.light, LIGHTS)):  # fmt: skip
             if value not in allowed:
                 raise PipelineError(f"{name} must be one of {allowed}, got {value!r}")
         if self.scenes not in ("auto", "none"):

@@ -12,7 +12,7 @@ so runs shard by episode across processes or a cluster), :func:`process_episode`
 2. plans the twin (tracking, grasp, table, placement) and renders the robot-only twin once
    (``replay.twin_render``), which guides segmentation;
 3. computes the real background once per camera (``background.episode``; cached on disk, shared by
-   every variant);
+   every variant), and fits the scene's key light to the real robot's shadow (``synth.lighting``; cached);
 4. for each of K variants (object, container, seed): replay -> validate -> composite every camera
    from the same sim state -> rewrite the instruction (``synth.variant``) -> write the episode
    (``sinks.lerobot``; real actions and state).
@@ -59,6 +59,7 @@ from rebot_lerobot.replay.twin_render import render_robot_twin
 from rebot_lerobot.sinks.lerobot import LeRobotSink, ShardWriter, VideoSettings
 from rebot_lerobot.sources.auto import open_source
 from rebot_lerobot.sources.base import EpisodeSource, parse_episode_selection
+from rebot_lerobot.synth.lighting import episode_light
 from rebot_lerobot.synth.variant import synthesize_variant, variants_for
 from rebot_lerobot.timing import stage, stage_seconds_since, stage_totals
 from rebot_lerobot.twin.objects import resolve_object
@@ -139,7 +140,12 @@ def process_episode(
         )  # fmt: skip
     else:
         backgrounds = real
-    outcome.report = {"episode_id": episode.episode_id, "instruction": episode.instruction, "variants": []}
+    light = None
+    if config.light == "fit" and config.background == "inpaint":  # a shadow is seen against a clean background
+        light = episode_light(episode, real, backgrounds, cameras, plan, config.tracking,
+                              config.layer_mesh_faces or None, config.cache_root / "lights")  # fmt: skip
+    outcome.report = {"episode_id": episode.episode_id, "instruction": episode.instruction, "variants": [],
+                      "light": light.to_json() if light is not None else None}  # fmt: skip
     # The encoder (C, without the GIL) writes one accepted variant while the next one replays and renders:
     # one write in flight at most, so memory holds two variants' frames and a failed write stops the episode
     # at the next variant. All the variants go into one shard (one merge load for the K of them), committed
@@ -155,7 +161,7 @@ def process_episode(
         for variant in variants:
             order = first_order + variant.index
             synthetic, result, metadata = synthesize_variant(
-                episode, variant, cameras, backgrounds, real, config, extra, plan
+                episode, variant, cameras, backgrounds, real, config, extra, plan, light
             )
             entry = {"variant": variant.index, "object": variant.object, "container": variant.container, **metadata}
             if synthetic is None:

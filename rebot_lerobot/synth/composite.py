@@ -9,7 +9,10 @@ sim robot and sim object is already resolved by the renderer's depth test. Optio
 * appearance matching: scale the layer's colours so their mean brightness matches the real robot's
   appearance statistics (a per-channel gain estimated once per episode), or any reference;
 * contact shadow: darken the background under the new object with a soft blob at the object's
-  footprint projected from the table plane, fading as the object is lifted.
+  footprint projected from the table plane, fading as the object is lifted;
+* cast shadow: darken the background where the sim robot and objects shade the table from the scene's
+  fitted key light (:class:`CastShadow`, from :mod:`rebot_lerobot.twin.shadow`), the shadow the
+  background stage removed with the real robot.
 """
 
 from __future__ import annotations
@@ -105,6 +108,46 @@ def _shadow_patch(blob: ShadowBlob, blur_px: float, x0: int, y0: int, x1: int, y
     return np.float32(1.0) - blob.strength * cv2.GaussianBlur(image, (size, size), blur_px)
 
 
+@dataclass(frozen=True)
+class CastShadow:
+    """The sim scene's shadow on the table in one frame, from the fitted light.
+
+    Attributes:
+        coverage: ``(h, w)`` float32 in [0, 1], the shadow over the box ``origin`` .. ``origin + (w, h)``
+            (sharp: :func:`cast_shadow_box` takes it from the light's view).
+        origin: ``(x0, y0)`` pixel of the box's top-left corner.
+        strength: Darkening in full shadow, 0..1.
+        softness_px: Penumbra, Gaussian sigma in pixels.
+    """
+
+    coverage: np.ndarray
+    origin: tuple[int, int]
+    strength: float
+    softness_px: float
+
+    def shading_box(self, shape: tuple[int, int]) -> tuple[tuple[int, int, int, int], np.ndarray] | None:
+        """``((x0, y0, x1, y1), (y1 - y0, x1 - x0) float32 shading)``: the penumbra-blurred multiplier over
+        the box grown by the blur's reach, clipped to the image; None when nothing is shaded."""
+        if self.strength <= 0 or not self.coverage.size:
+            return None
+        reach = _kernel_size(self.softness_px) // 2 + 1 if self.softness_px > 0 else 0
+        H, W = shape
+        h, w = self.coverage.shape
+        x0, y0 = self.origin
+        bx0, by0 = max(0, x0 - reach), max(0, y0 - reach)
+        bx1, by1 = min(W, x0 + w + reach), min(H, y0 + h + reach)
+        if bx1 <= bx0 or by1 <= by0:
+            return None
+        grown = np.zeros((h + 2 * reach, w + 2 * reach), dtype=np.float32)  # zeros beyond: the blur is exact
+        grown[reach : reach + h, reach : reach + w] = self.coverage
+        if self.softness_px > 0:
+            size = _kernel_size(self.softness_px)
+            grown = cv2.GaussianBlur(grown, (size, size), self.softness_px, borderType=cv2.BORDER_CONSTANT)
+        ox, oy = bx0 - (x0 - reach), by0 - (y0 - reach)
+        patch = grown[oy : oy + by1 - by0, ox : ox + bx1 - bx0]
+        return (bx0, by0, bx1, by1), np.float32(1.0) - np.float32(self.strength) * patch
+
+
 def appearance_gain(
     sim_rgb: np.ndarray, sim_mask: np.ndarray, real_rgb: np.ndarray, real_mask: np.ndarray
 ) -> np.ndarray:
@@ -122,6 +165,7 @@ def composite_frame(
     layer_mask: np.ndarray,
     shadow: ShadowBlob | None = None,
     config: CompositeConfig | None = None,
+    cast: CastShadow | None = None,
 ) -> np.ndarray:
     """Merge one sim layer onto one real background frame.
 
@@ -131,6 +175,7 @@ def composite_frame(
         layer_mask: ``(H, W)`` bool pixels of the sim layer to keep (robot | object | container).
         shadow: Contact shadow of the new object (drawn when ``config.shadow_strength`` > 0).
         config: Options.
+        cast: Cast shadow of the sim robot and objects (from the scene's fitted light), or None.
 
     Returns:
         ``(H, W, 3)`` uint8 composited frame.
@@ -149,6 +194,9 @@ def composite_frame(
         if sx1 > sx0 and sy1 > sy0:
             shaded = (scaled, (sx0, sy0, sx1, sy1))
             boxes.append((sx0, sy0, sx1, sy1))
+    cast_shading = cast.shading_box((H, W)) if cast is not None else None
+    if cast_shading is not None:
+        boxes.append(cast_shading[0])
     rows, cols = np.flatnonzero(layer_mask.any(axis=1)), np.flatnonzero(layer_mask.any(axis=0))
     if len(rows):
         reach = _kernel_size(config.feather_px) // 2 + 1 if config.feather_px > 0 else 0
@@ -164,6 +212,9 @@ def composite_frame(
         scaled, (sx0, sy0, sx1, sy1) = shaded
         patch = _shadow_patch(scaled, config.shadow_blur_px, sx0, sy0, sx1, sy1)
         base[sy0 - y0 : sy1 - y0, sx0 - x0 : sx1 - x0] *= patch[..., None]
+    if cast_shading is not None:
+        (cx0, cy0, cx1, cy1), patch = cast_shading
+        base[cy0 - y0 : cy1 - y0, cx0 - x0 : cx1 - x0] *= patch[..., None]
     layer = sim_rgb[y0:y1, x0:x1].astype(np.float32)
     if config.colour_gain is not None:
         layer *= np.asarray(config.colour_gain, dtype=np.float32)

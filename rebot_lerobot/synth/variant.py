@@ -18,13 +18,19 @@ from typing import Protocol
 import mujoco
 import numpy as np
 
+from rebot_lerobot.calibrate.light import LightEstimate
 from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.episode import Episode, Provenance
 from rebot_lerobot.frames import ArrayFrames
 from rebot_lerobot.replay.env import ReplayEnv, ReplayPlan, ReplayResult
-from rebot_lerobot.synth.composite import CompositeConfig, ShadowBlob, appearance_gain, composite_frame
+from rebot_lerobot.synth.composite import CastShadow, CompositeConfig, ShadowBlob, appearance_gain, composite_frame
 from rebot_lerobot.synth.instruction import rewrite_instruction
 from rebot_lerobot.timing import stage
+from rebot_lerobot.twin.shadow import ShadowCaster
+
+LIGHT_IMAGE_PX = 192
+"""Side of the light's image the cast shadows are drawn from (pixels; 0.4-0.6 cm per pixel on the table
+for a light 1.5-2 m away seeing the WidowX's workspace), at most the smallest camera side."""
 
 
 class VariantPlan(Protocol):
@@ -100,6 +106,7 @@ def synthesize_variant(
     config: VariantOptions,
     extra_cameras: dict[str, np.ndarray] | None = None,
     plan: ReplayPlan | None = None,
+    light: LightEstimate | None = None,
 ) -> tuple[Episode | None, ReplayResult, dict[str, object]]:
     """Replay one variant; when accepted, composite every camera and build the synthetic episode.
 
@@ -112,6 +119,9 @@ def synthesize_variant(
         config: Tracking mode, shadow strength, appearance matching.
         extra_cameras: Cameras kept with their real frames (not composited).
         plan: The episode's replay plan, when already made (shared by every variant).
+        light: The scene's fitted key light (:func:`rebot_lerobot.synth.lighting.episode_light`): the sim
+            robot and objects cast their shadow from it in the cameras it has a shade for. None: contact
+            shadows only.
 
     Returns:
         ``(synthetic episode or None when validation rejects the replay, the replay, metadata)``.
@@ -151,11 +161,17 @@ def synthesize_variant(
         "validation": validation.to_json() if validation else None,
         "instruction": rewrite.to_json(),
         "cameras": {name: c.to_json() for name, c in cameras.items()},
+        "light": light.to_json() if light is not None else None,
     }
     if validation is None or not validation.accepted:
         env.close()
         return None, result, metadata
     composited: dict[str, ArrayFrames] = {}
+    caster, view = None, None
+    if light is not None and light.position_m is not None:
+        smallest = min(min(c.width, c.height) for c in cameras.values())
+        caster = ShadowCaster(env.scene, table_z, min(LIGHT_IMAGE_PX, smallest), light.reach_m)
+        view = caster.view(np.asarray(light.position_m), np.asarray(light.target_m))
     for name, calibration in cameras.items():
         out = np.empty_like(real[name])
         gain = None
@@ -166,12 +182,17 @@ def synthesize_variant(
             robot = first["robot_mask"] | first["container_mask"]
             gain = tuple(appearance_gain(first["rgb"], robot, real[name][0], robot))
         config_c = CompositeConfig(shadow_strength=config.shadow_strength, colour_gain=gain)
+        shade = light.shade(name) if light is not None else None
         for t, state in enumerate(states):
             with stage("variant render"):
                 rgb, mask = env.scene.render_layer(name, data=state)  # one pass: colour and depth
+                cast = None
+                if caster is not None and view is not None and shade is not None:
+                    coverage, origin = caster.cast_box(view, name, state)
+                    cast = CastShadow(coverage, origin, shade.strength, shade.softness_px)
             with stage("composite"):
                 shadow = contact_shadow(calibration, object_centers[t], np.asarray(obj.size_m), table_z)  # type: ignore[attr-defined]
-                out[t] = composite_frame(backgrounds[name][t], rgb, mask, shadow, config_c)
+                out[t] = composite_frame(backgrounds[name][t], rgb, mask, shadow, config_c, cast)
         composited[name] = ArrayFrames(out)
     env.close()
     for name, frames in (extra_cameras or {}).items():

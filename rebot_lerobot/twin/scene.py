@@ -204,7 +204,9 @@ class Scene:
         self.object_body_ids = {
             role: model.body(role).id for role in (OBJECT_BODY, CONTAINER_BODY) if _has_body(model, role)
         }
-        self._pixel_label = np.r_[np.uint8(0), self._geom_labels()]  # index: geom id + 1, 0 = none
+        self.geom_labels = self._geom_labels()
+        """Per geom: 0 none (table, decor), 1 robot, 2 object, 3 container."""
+        self._pixel_label = np.r_[np.uint8(0), self.geom_labels]  # index: geom id + 1, 0 = none
         self._robot_limited_joints = [
             j
             for j in range(model.njnt)

@@ -1,0 +1,304 @@
+"""The scene's key light, fitted to the shadow the real robot casts in the real video.
+
+The background stage removes the real robot together with its attached shadow, so where the real frame
+is darker than its background the darkening is (mostly) the robot's shadow. The twin, registered to the
+video, casts a shadow from any candidate light (:class:`~rebot_lerobot.twin.shadow.ShadowCaster`); the fit
+picks the point light whose shadow, blurred by a penumbra and scaled by a strength, explains most of the
+observed darkening over a few frames. The compositor then draws the new scene's shadow (sim robot and new
+object) from that light, where the real robot's shadow was removed.
+
+Evidence per frame, at a working resolution: darkening ``d = 1 - Y(frame) / Y(background)`` (Rec. 601
+luma), kept where the background is not black, where the colour ratio is the same in every channel (a
+shadow scales colour; the original object, moved, does not) and outside the twin robot (dilated: the real
+robot itself is there). Model: ``d = strength * blur(coverage, softness)``; for a given light the best
+strength is a least-squares one and the score is the fraction of the darkening's energy the model
+explains, ``explained = (sum d p)^2 / (sum p^2 sum d^2)``. Search: a grid of directions at one distance,
+then a local refinement of azimuth, elevation and distance. A light is used only when it explains at
+least ``min_explained`` and darkens by at least ``min_strength`` (diffuse lighting, or a camera so wrong
+that no shadow lines up, gives no cast shadow: the contact shadow alone, as before).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+
+import cv2
+import mujoco
+import numpy as np
+
+from rebot_lerobot.timing import stage
+from rebot_lerobot.twin.scene import Scene
+from rebot_lerobot.twin.shadow import ShadowCaster, light_position
+
+LUMA = np.array([0.299, 0.587, 0.114], dtype=np.float32)
+
+
+@dataclass(frozen=True)
+class LightFitConfig:
+    """Options of :func:`fit_light`.
+
+    Attributes:
+        width_px: Working width of the real frames, pixels (shadows are soft; 160 keeps the fit ~1-3 s).
+        frames: Frames used, evenly spaced over the episode.
+        azimuth_step_deg: Grid step of the light's azimuth around the workspace, degrees.
+        elevations_deg: Grid of the light's elevation above the table, degrees.
+        distance_m: Grid distance of the light from the workspace centre, metres (refined after).
+        softness_px: Penumbra blurs tried (Gaussian sigma at the working width, pixels).
+        min_explained: Smallest explained fraction of the darkening for a light to be used.
+        min_strength: Smallest darkening (0..1) for a light to be used.
+        light_size_px: Side of the light's image, pixels.
+        dilate_fraction: Twin robot mask dilation, fraction of the working width (the real robot's rim).
+    """
+
+    width_px: int = 160
+    frames: int = 4
+    azimuth_step_deg: float = 20.0
+    elevations_deg: tuple[float, ...] = (30.0, 45.0, 60.0, 75.0, 88.0)
+    distance_m: float = 1.8
+    softness_px: tuple[float, ...] = (0.7, 1.5, 3.0, 6.0)
+    min_explained: float = 0.25
+    min_strength: float = 0.05
+    light_size_px: int = 96
+    dilate_fraction: float = 0.03
+
+    def __post_init__(self) -> None:
+        if self.width_px < 32 or self.frames < 1 or self.light_size_px < 16:
+            raise ValueError("width_px >= 32, frames >= 1 and light_size_px >= 16 are needed")
+        if not 0 < self.azimuth_step_deg <= 90 or not self.elevations_deg or not self.softness_px:
+            raise ValueError("azimuth_step_deg in (0, 90], and elevations and softnesses to try, are needed")
+
+
+@dataclass(frozen=True)
+class CameraShade:
+    """How a light's shadow shows in one camera.
+
+    Attributes:
+        strength: Darkening of the table in full shadow, 0..1 (exposure differs per camera).
+        softness_px: Penumbra, Gaussian sigma in pixels at the camera's full resolution.
+        explained: Fraction of this camera's observed darkening the shadow explains (0..1).
+    """
+
+    strength: float
+    softness_px: float
+    explained: float
+
+
+@dataclass(frozen=True)
+class LightEstimate:
+    """A scene's fitted key light (one for every camera of the episode).
+
+    Attributes:
+        position_m: The light, world frame, metres; None when no light explains the darkening.
+        target_m: The workspace centre the light was searched around (on the table), metres.
+        reach_m: Radius around ``target_m`` that casts (the light's image covers it), metres.
+        explained: Fraction of the darkening of all cameras the shadow explains (0..1).
+        cameras: Camera -> its shade (cameras where the light is used).
+        reason: Why no light is used, when none is.
+        search: The best light's azimuth, elevation, distance and what the search tried.
+    """
+
+    position_m: tuple[float, float, float] | None
+    target_m: tuple[float, float, float]
+    reach_m: float
+    explained: float = 0.0
+    cameras: dict[str, CameraShade] = field(default_factory=dict)
+    reason: str | None = None
+    search: dict[str, float] = field(default_factory=dict)
+
+    def shade(self, camera: str) -> CameraShade | None:
+        """The camera's shade, or None where no cast shadow is drawn."""
+        return self.cameras.get(camera) if self.position_m is not None else None
+
+    def to_json(self) -> dict[str, object]:
+        return asdict(self)
+
+    @classmethod
+    def from_json(cls, data: dict) -> LightEstimate:
+        position = data.get("position_m")
+        return cls(
+            position_m=tuple(float(x) for x in position) if position is not None else None,  # type: ignore[arg-type]
+            target_m=tuple(float(x) for x in data["target_m"]),  # type: ignore[arg-type]
+            reach_m=float(data["reach_m"]),
+            explained=float(data.get("explained", 0.0)),
+            cameras={name: CameraShade(**shade) for name, shade in data.get("cameras", {}).items()},
+            reason=data.get("reason"),
+            search={k: float(v) for k, v in data.get("search", {}).items()},
+        )
+
+
+@dataclass(frozen=True)
+class ShadowEvidence:
+    """What one camera shows of the real robot's shadow at the fit's frames.
+
+    Attributes:
+        frames: ``(n, H, W, 3)`` uint8 real frames.
+        backgrounds: ``(n, H, W, 3)`` uint8 their backgrounds (robot, object and attached shadows removed).
+        exclude: ``(n, H, W)`` bool the twin robot at each frame (the real robot is there, not its shadow).
+    """
+
+    frames: np.ndarray
+    backgrounds: np.ndarray
+    exclude: np.ndarray
+
+    def __post_init__(self) -> None:
+        n = len(self.frames)
+        if not n or len(self.backgrounds) != n or len(self.exclude) != n:
+            raise ValueError(
+                f"frames, backgrounds and masks differ in number: {n}, {len(self.backgrounds)}, {len(self.exclude)}"
+            )
+        if self.frames.shape != self.backgrounds.shape or self.frames.shape[:3] != self.exclude.shape:
+            raise ValueError(
+                f"frames {self.frames.shape}, backgrounds {self.backgrounds.shape} and masks "
+                f"{self.exclude.shape} differ in size"
+            )
+
+
+def darkening_evidence(
+    frames: np.ndarray, backgrounds: np.ndarray, exclude: np.ndarray, width_px: int, dilate_fraction: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame, the darkening ``(n, h, w)`` float32 in [0, 1] and where it counts ``(n, h, w)`` bool.
+
+    Args:
+        frames: ``(n, H, W, 3)`` uint8 real frames.
+        backgrounds: ``(n, H, W, 3)`` uint8 their backgrounds (robot, object and attached shadows removed).
+        exclude: ``(n, H, W)`` bool where the darkening is not a shadow (the twin robot at that frame).
+        width_px: Working width.
+        dilate_fraction: Growth of ``exclude``, a fraction of the working width.
+    """
+    n, H, W = frames.shape[:3]
+    size = (width_px, max(1, round(H * width_px / W)))
+    radius = max(1, round(dilate_fraction * width_px))
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+    darkening, valid = [], []
+    for frame, background, excluded in zip(frames, backgrounds, exclude, strict=True):
+        f = cv2.resize(frame, size, interpolation=cv2.INTER_AREA).astype(np.float32) + 1.0
+        b = cv2.resize(background, size, interpolation=cv2.INTER_AREA).astype(np.float32) + 1.0
+        ratio = f / b
+        luma_ratio = (f @ LUMA) / (b @ LUMA)
+        grey = np.abs(ratio - luma_ratio[..., None]).max(axis=-1) < 0.12  # a shadow scales every channel alike
+        out = cv2.resize(excluded.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST)
+        out = cv2.dilate(out, kernel).astype(bool)
+        darkening.append(np.clip(1.0 - luma_ratio, 0.0, 1.0))
+        valid.append(grey & ~out & (b @ LUMA > 13.0))
+    return np.stack(darkening), np.stack(valid)
+
+
+def workspace_sphere(scene: Scene, states: Sequence[mujoco.MjData], table_z_m: float) -> tuple[np.ndarray, float]:
+    """Centre (on the table, metres) and radius (m) of a sphere holding every robot body over ``states``."""
+    bodies = sorted(scene.robot_body_ids)
+    points = np.concatenate([state.xpos[bodies] for state in states])
+    centre = np.array([*np.median(points[:, :2], axis=0), table_z_m])
+    radius = float(np.linalg.norm(points - centre, axis=1).max()) + 0.12  # links reach past their frames
+    return centre, radius
+
+
+def fit_light(
+    scene: Scene,
+    table_z_m: float,
+    states: Sequence[mujoco.MjData],
+    evidence: dict[str, ShadowEvidence],
+    config: LightFitConfig | None = None,
+) -> LightEstimate:
+    """The point light whose twin shadow explains the darkening of the real frames against their backgrounds.
+
+    Args:
+        scene: The twin, robot only, with the cameras of ``evidence`` registered to the video.
+        table_z_m: Table top height, metres (the plane shadows fall on).
+        states: The twin's state at each evidence frame (``copy.copy(scene.data)``).
+        evidence: Camera -> its frames, backgrounds and twin masks at those states.
+        config: Options.
+    """
+    config = config or LightFitConfig()
+    if not states or not evidence:
+        raise ValueError("fitting a light needs at least one frame and one camera")
+    for name, shown in evidence.items():
+        if len(shown.frames) != len(states):
+            raise ValueError(f"camera {name}: {len(shown.frames)} frames for {len(states)} twin states")
+    target, reach = workspace_sphere(scene, states, table_z_m)
+    caster = ShadowCaster(scene, table_z_m, config.light_size_px, reach)
+    with stage("light fit"):
+        observed = {
+            name: darkening_evidence(e.frames, e.backgrounds, e.exclude, config.width_px, config.dilate_fraction)
+            for name, e in evidence.items()
+        }
+        weights = {name: valid.astype(np.float32) for name, (_, valid) in observed.items()}
+        weighted = {name: darkening * weights[name] for name, (darkening, _) in observed.items()}
+        energy = {name: float((weighted[name] * darkening).sum()) for name, (darkening, _) in observed.items()}
+        total_energy = sum(energy.values())
+        scores: dict[tuple[float, float, float], tuple[float, dict[str, tuple[float, float, float]]]] = {}
+        any_camera = next(iter(evidence))
+
+        def score(azimuth: float, elevation: float, distance: float) -> float:
+            """Explained fraction of every camera's darkening by one light (each camera's shade kept)."""
+            key = (round(azimuth % 360.0, 3), round(elevation, 3), round(distance, 3))
+            if key not in scores:
+                scores[key] = (0.0, {})
+                if distance > reach + 0.05 and total_energy > 0:
+                    view = caster.view(light_position(target, azimuth, elevation, distance), target)
+                    masks = [caster.light_mask(view, any_camera, state) for state in states]
+                    shades, explained_energy = {}, 0.0
+                    for name in evidence:
+                        coverages = [caster.cast(view, name, mask=m, width=config.width_px) for m in masks]
+                        best = (0.0, 0.0, config.softness_px[0])  # (explained energy, strength, softness)
+                        for softness in config.softness_px:
+                            dp = pp = 0.0
+                            for coverage, dk, wk in zip(coverages, weighted[name], weights[name], strict=True):
+                                p = cv2.GaussianBlur(coverage, (0, 0), softness)
+                                dp += float((dk * p).sum())
+                                pp += float((wk * p * p).sum())
+                            if pp > 0 and dp > 0 and dp * dp / pp > best[0]:
+                                best = (dp * dp / pp, dp / pp, softness)
+                        shades[name] = best
+                        explained_energy += best[0]
+                    scores[key] = (explained_energy / total_energy, shades)
+            return scores[key][0]
+
+        grid = [
+            (float(azimuth), elevation, config.distance_m)
+            for elevation in config.elevations_deg
+            for azimuth in np.arange(0.0, 360.0, config.azimuth_step_deg)
+        ]
+        light = max(grid, key=lambda c: score(*c))
+        step_az, step_el, step_d = config.azimuth_step_deg / 2, 7.5, 0.5 * config.distance_m
+        for _ in range(3):  # halve the steps around the best light, three times
+            azimuth, elevation, distance = light
+            around = [
+                (azimuth + da, float(np.clip(elevation + de, 15.0, 89.0)), distance + dd)
+                for da in (-step_az, 0.0, step_az)
+                for de in (-step_el, 0.0, step_el)
+                for dd in (-step_d, 0.0, step_d)
+            ]
+            light = max(around, key=lambda c: score(*c))
+            step_az, step_el, step_d = step_az / 2, step_el / 2, step_d / 2
+    explained, shades = scores[(round(light[0] % 360.0, 3), round(light[1], 3), round(light[2], 3))]
+    search = {
+        "azimuth_deg": round(light[0] % 360.0, 2),
+        "elevation_deg": round(light[1], 2),
+        "distance_m": round(light[2], 3),
+        "lights_tried": float(len(scores)),
+        "frames": float(len(states)),
+    }
+    common = {"target_m": tuple(float(x) for x in target), "reach_m": round(reach, 4), "search": search}
+    kept = {
+        name: CameraShade(
+            strength=round(min(strength, 0.95), 4),
+            softness_px=round(softness * evidence[name].frames.shape[2] / config.width_px, 3),
+            explained=round(part / energy[name], 4) if energy[name] > 0 else 0.0,
+        )
+        for name, (part, strength, softness) in shades.items()
+        if strength >= config.min_strength
+    }
+    if explained < config.min_explained or not kept:
+        reason = (
+            f"no light explains the darkening (best {explained:.2f} of its energy, needs {config.min_explained}; "
+            f"cameras darkened by {config.min_strength} or more: {len(kept)})"
+        )
+        return LightEstimate(position_m=None, explained=round(explained, 4), reason=reason, **common)  # type: ignore[arg-type]
+    position = light_position(target, *light)
+    return LightEstimate(
+        position_m=tuple(float(x) for x in position),  # type: ignore[arg-type]
+        explained=round(explained, 4),
+        cameras=kept,
+        **common,  # type: ignore[arg-type]
+    )
