@@ -143,7 +143,8 @@ class SynthConfig:
         if self.max_retries < 0:
             raise PipelineError(f"max_retries must be >= 0, got {self.max_retries}")
         for name, value, allowed in (("mode", self.mode, MODES), ("tracking", self.tracking, TRACKING),
-                                     ("background", self.background, BACKGROUNDS), ("light", self.light, LIGHTS)):  # fmt: skip
+                                     ("background", self.background, BACKGROUNDS),
+                                     ("light", self.light, LIGHTS)):  # fmt: skip
             if value not in allowed:
                 raise PipelineError(f"{name} must be one of {allowed}, got {value!r}")
         if self.scenes not in ("auto", "none"):

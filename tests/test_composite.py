@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from rebot_lerobot.synth.composite import (
+    CastShadow,
     CompositeConfig,
     ShadowBlob,
     appearance_gain,
@@ -90,3 +91,35 @@ def test_the_boxed_composite_matches_a_whole_frame_blend(seed: int) -> None:
     assert np.abs(out.astype(int) - reference).max() <= 1
     assert (out != reference).mean() < 0.01
     assert np.array_equal(composite_frame(background, sim, np.zeros((H, W), dtype=bool)), background)
+
+
+@pytest.mark.parametrize("origin", [(20, 15), (-6, -4), (50, 40)])
+def test_cast_shadow_box_is_the_whole_frame_shading(origin: tuple[int, int]) -> None:
+    import cv2
+
+    rng = np.random.default_rng(3)
+    coverage = (rng.random((18, 25)) > 0.4).astype(np.float32)
+    H, W = 60, 70
+    whole = np.zeros((H + 80, W + 80), dtype=np.float32)  # the coverage placed in a frame with room around it
+    x0, y0 = origin
+    whole[40 + y0 : 40 + y0 + 18, 40 + x0 : 40 + x0 + 25] = coverage
+    blurred = cv2.GaussianBlur(whole, (9, 9), 2.0, borderType=cv2.BORDER_CONSTANT)[40 : 40 + H, 40 : 40 + W]  # 2 sigma
+    expected = 1.0 - 0.4 * blurred
+    (bx0, by0, bx1, by1), shading = CastShadow(coverage, origin, 0.4, 2.0).shading_box((H, W))
+    full = np.ones((H, W), dtype=np.float32)
+    full[by0:by1, bx0:bx1] = shading
+    np.testing.assert_allclose(full, expected, atol=2e-3)
+    background = np.full((H, W, 3), 200, dtype=np.uint8)
+    out = composite_frame(background, background, np.zeros((H, W), dtype=bool),
+                          cast=CastShadow(coverage, origin, 0.4, 2.0))  # fmt: skip
+    np.testing.assert_allclose(out[..., 0].astype(np.float32), np.clip(200 * expected + 0.5, 0, 255).astype(np.uint8),
+                               atol=1)  # fmt: skip
+
+
+def test_cast_shadow_lies_under_the_layer() -> None:
+    background = np.full((40, 40, 3), 200, dtype=np.uint8)
+    layer = np.full((40, 40, 3), 50, dtype=np.uint8)
+    mask = square_mask()
+    cast = CastShadow(np.ones((40, 40), dtype=np.float32), (0, 0), 0.5, 0.0)
+    out = composite_frame(background, layer, mask, config=CompositeConfig(feather_px=0), cast=cast)
+    assert (out[mask] == 50).all() and (out[~mask] == 100).all()

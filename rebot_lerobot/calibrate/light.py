@@ -13,14 +13,14 @@ shadow scales colour; the original object, moved, does not) and outside the twin
 robot itself is there). Model: ``d = strength * blur(coverage, softness)``; for a given light the best
 strength is a least-squares one and the score is the fraction of the darkening's energy the model
 explains, ``explained = (sum d p)^2 / (sum p^2 sum d^2)``. Search: a grid of directions at one distance,
-then a local refinement of azimuth, elevation and distance. A light is used only when it explains at
+then a pattern search over azimuth, elevation and distance. A light is used only when it explains at
 least ``min_explained`` and darkens by at least ``min_strength`` (diffuse lighting, or a camera so wrong
 that no shadow lines up, gives no cast shadow: the contact shadow alone, as before).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 
 import cv2
@@ -44,10 +44,15 @@ class LightFitConfig:
         azimuth_step_deg: Grid step of the light's azimuth around the workspace, degrees.
         elevations_deg: Grid of the light's elevation above the table, degrees.
         distance_m: Grid distance of the light from the workspace centre, metres (refined after).
+        min_distance_m: Nearest a light may be to the workspace centre, metres (a lamp, not a torch held
+            beside the arm: a light close to the robot throws a shadow that can line up with anything).
         softness_px: Penumbra blurs tried (Gaussian sigma at the working width, pixels).
         min_explained: Smallest explained fraction of the darkening for a light to be used.
         min_strength: Smallest darkening (0..1) for a light to be used.
         light_size_px: Side of the light's image, pixels.
+        max_refinements: Most rounds of each local search after the grid.
+        starts: Local searches, from the best grid lights a grid step or more apart (the score has more
+            than one basin: a far, blurred light lines up roughly with a shadow a near, sharp one fits).
         dilate_fraction: Twin robot mask dilation, fraction of the working width (the real robot's rim).
     """
 
@@ -56,10 +61,13 @@ class LightFitConfig:
     azimuth_step_deg: float = 20.0
     elevations_deg: tuple[float, ...] = (30.0, 45.0, 60.0, 75.0, 88.0)
     distance_m: float = 1.8
-    softness_px: tuple[float, ...] = (0.7, 1.5, 3.0, 6.0)
-    min_explained: float = 0.25
+    min_distance_m: float = 1.0
+    softness_px: tuple[float, ...] = (0.3, 0.6, 1.2, 2.4, 4.8)
+    min_explained: float = 0.4
     min_strength: float = 0.05
-    light_size_px: int = 96
+    light_size_px: int = 160
+    max_refinements: int = 16
+    starts: int = 3
     dilate_fraction: float = 0.03
 
     def __post_init__(self) -> None:
@@ -154,6 +162,36 @@ class ShadowEvidence:
             )
 
 
+def _apart(a: tuple[float, ...], b: tuple[float, ...], azimuth_deg: float, elevation_deg: float) -> bool:
+    """Whether two grid lights are more than a grid step apart in azimuth or elevation."""
+    azimuth = abs((a[0] - b[0] + 180.0) % 360.0 - 180.0)
+    return azimuth > azimuth_deg * 1.01 or abs(a[1] - b[1]) > elevation_deg * 1.01
+
+
+def _pattern_search(
+    light: tuple[float, float, float], score: Callable[[float, float, float], float], config: LightFitConfig
+) -> tuple[float, float, float]:
+    """Move to the best of the 26 neighbours while one is better, else halve the steps (azimuth, elevation in
+    degrees, distance in metres); stop when the azimuth step is under half a degree."""
+    steps = np.array([config.azimuth_step_deg / 2, 7.5, 0.25 * config.distance_m])
+    for _ in range(config.max_refinements):
+        azimuth, elevation, distance = light
+        around = [
+            (azimuth + da, float(np.clip(elevation + de, 15.0, 89.0)), distance + dd)
+            for da in (-steps[0], 0.0, steps[0])
+            for de in (-steps[1], 0.0, steps[1])
+            for dd in (-steps[2], 0.0, steps[2])
+        ]
+        best = max(around, key=lambda c: score(*c))
+        if score(*best) <= score(*light):
+            steps /= 2
+            if steps[0] < 0.5:  # finer than the evidence resolves
+                break
+        else:
+            light = best
+    return light
+
+
 def darkening_evidence(
     frames: np.ndarray, backgrounds: np.ndarray, exclude: np.ndarray, width_px: int, dilate_fraction: float
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -166,7 +204,7 @@ def darkening_evidence(
         width_px: Working width.
         dilate_fraction: Growth of ``exclude``, a fraction of the working width.
     """
-    n, H, W = frames.shape[:3]
+    H, W = frames.shape[1:3]
     size = (width_px, max(1, round(H * width_px / W)))
     radius = max(1, round(dilate_fraction * width_px))
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
@@ -227,16 +265,15 @@ def fit_light(
         energy = {name: float((weighted[name] * darkening).sum()) for name, (darkening, _) in observed.items()}
         total_energy = sum(energy.values())
         scores: dict[tuple[float, float, float], tuple[float, dict[str, tuple[float, float, float]]]] = {}
-        any_camera = next(iter(evidence))
 
         def score(azimuth: float, elevation: float, distance: float) -> float:
             """Explained fraction of every camera's darkening by one light (each camera's shade kept)."""
             key = (round(azimuth % 360.0, 3), round(elevation, 3), round(distance, 3))
             if key not in scores:
                 scores[key] = (0.0, {})
-                if distance > reach + 0.05 and total_energy > 0:
+                if distance >= max(config.min_distance_m, reach + 0.05) and total_energy > 0:
                     view = caster.view(light_position(target, azimuth, elevation, distance), target)
-                    masks = [caster.light_mask(view, any_camera, state) for state in states]
+                    masks = [caster.light_mask(view, state) for state in states]
                     shades, explained_energy = {}, 0.0
                     for name in evidence:
                         coverages = [caster.cast(view, name, mask=m, width=config.width_px) for m in masks]
@@ -259,23 +296,23 @@ def fit_light(
             for elevation in config.elevations_deg
             for azimuth in np.arange(0.0, 360.0, config.azimuth_step_deg)
         ]
-        light = max(grid, key=lambda c: score(*c))
-        step_az, step_el, step_d = config.azimuth_step_deg / 2, 7.5, 0.5 * config.distance_m
-        for _ in range(3):  # halve the steps around the best light, three times
-            azimuth, elevation, distance = light
-            around = [
-                (azimuth + da, float(np.clip(elevation + de, 15.0, 89.0)), distance + dd)
-                for da in (-step_az, 0.0, step_az)
-                for de in (-step_el, 0.0, step_el)
-                for dd in (-step_d, 0.0, step_d)
-            ]
-            light = max(around, key=lambda c: score(*c))
-            step_az, step_el, step_d = step_az / 2, step_el / 2, step_d / 2
+        ranked = sorted(grid, key=lambda c: -score(*c))
+        starts: list[tuple[float, float, float]] = []
+        for candidate in ranked:  # the best grid lights, apart by more than a grid step (other basins)
+            if len(starts) == config.starts:
+                break
+            if all(_apart(candidate, start, config.azimuth_step_deg, 15.0) for start in starts):
+                starts.append(candidate)
+        light = ranked[0]
+        # A local search raises a grid light's score by 10-20 % (lab scenes: 0.80 -> 0.95); one at half the
+        # threshold is no light, and diffuse lighting (real Bridge: 0.05-0.17 after a search) stops here.
+        if score(*light) >= config.min_explained / 2:
+            light = max((_pattern_search(start, score, config) for start in starts), key=lambda c: score(*c))
     explained, shades = scores[(round(light[0] % 360.0, 3), round(light[1], 3), round(light[2], 3))]
     search = {
-        "azimuth_deg": round(light[0] % 360.0, 2),
-        "elevation_deg": round(light[1], 2),
-        "distance_m": round(light[2], 3),
+        "azimuth_deg": round(float(light[0]) % 360.0, 2),
+        "elevation_deg": round(float(light[1]), 2),
+        "distance_m": round(float(light[2]), 3),
         "lights_tried": float(len(scores)),
         "frames": float(len(states)),
     }

@@ -75,9 +75,7 @@ def episode_light(
     """
     config = config or LightFitConfig()
     states_index = fit_states(len(episode.state), config.frames)
-    picked = {
-        name: [video_frame(int(s), cameras[name], len(real[name])) for s in states_index] for name in cameras
-    }
+    picked = {name: [video_frame(int(s), cameras[name], len(real[name])) for s in states_index] for name in cameras}
     path = None
     if cache_dir is not None:
         path = _cache_path(cache_dir, episode, real, backgrounds, cameras, picked, tracking, max_visual_faces, config)

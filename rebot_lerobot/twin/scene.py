@@ -214,7 +214,7 @@ class Scene:
             and int(model.jnt_bodyid[j]) in self.robot_body_ids
             and int(model.jnt_type[j]) in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
         ]
-        self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
+        self._renderers: dict[tuple[int, ...], mujoco.Renderer] = {}
         self._rays: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         table = model.geom("table")
         self._table_box = (table.pos - table.size, table.pos + table.size)  # axis-aligned, world frame, metres
@@ -296,18 +296,33 @@ class Scene:
     # -- rendering ------------------------------------------------------------------------------
 
     def _renderer(self, camera: str) -> mujoco.Renderer:
-        """The renderer of the camera's image size: one per size (each costs a GL context, 0.12-0.24 s on
-        a CPU), shared by cameras of that size; colour, segmentation and depth passes switch its mode."""
+        """The renderer of the camera's image size (:meth:`renderer`)."""
         calibration = self.config.cameras[camera]
-        size = (calibration.height, calibration.width)
-        if size not in self._renderers:
-            renderer = mujoco.Renderer(self.model, *size)
+        return self.renderer(calibration.height, calibration.width)
+
+    def renderer(self, height: int, width: int, multisample: bool = True) -> mujoco.Renderer:
+        """The renderer of an image size: one per size (each costs a GL context, 0.12-0.24 s on a CPU),
+        shared by cameras of that size; colour, segmentation and depth passes switch its mode.
+
+        ``multisample=False`` gives one without the model's multisampling (``vis.quality.offsamples``): for
+        masks only, a third faster on a CPU renderer at 320x320.
+        """
+        size = (int(height), int(width))
+        key = size if multisample else (*size, 0)
+        if key not in self._renderers:
+            samples = self.model.vis.quality.offsamples
+            if not multisample:
+                self.model.vis.quality.offsamples = 0  # read when the context is made
+            try:
+                renderer = mujoco.Renderer(self.model, *size)
+            finally:
+                self.model.vis.quality.offsamples = samples
             flags = renderer.scene.flags
             flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
             flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
             flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = False
-            self._renderers[size] = renderer
-        return self._renderers[size]
+            self._renderers[key] = renderer
+        return self._renderers[key]
 
     def render(
         self,

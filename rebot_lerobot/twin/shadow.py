@@ -66,32 +66,38 @@ class ShadowCaster:
     """Renders the scene's shadow on its table plane as seen by calibrated cameras.
 
     Args:
-        scene: The twin (robot, objects, table); its renderer of a camera's size draws the light's view in a
-            corner of its frame buffer.
+        scene: The twin (robot, objects, table).
         table_z_m: Height of the table plane that receives the shadow, metres.
-        size_px: Side of the light's square image (pixels; at most the smallest camera's height).
+        size_px: Side of the light's square image, pixels.
         reach_m: Radius around the target the light's image covers, metres.
+        renderer_size: ``(height, width)`` of the scene's renderer that draws the light's view, in a corner of
+            its frame buffer: a camera's size shares that camera's GL context (what a variant does; one
+            context is 0.12-0.24 s on a CPU), None a renderer of the light's own size without multisampling
+            (a third faster: the fit's case, thousands of light images per episode).
     """
 
-    def __init__(self, scene: Scene, table_z_m: float, size_px: int = 160, reach_m: float = 0.8) -> None:
-        smallest = min(min(c.width, c.height) for c in scene.config.cameras.values())
-        if not 16 <= size_px <= smallest:
-            raise ValueError(f"light image side {size_px} px must lie in 16..{smallest} (the smallest camera)")
+    def __init__(
+        self, scene: Scene, table_z_m: float, size_px: int = 160, reach_m: float = 0.8,
+        renderer_size: tuple[int, int] | None = None,
+    ) -> None:  # fmt: skip
+        self._own_renderer = renderer_size is None
+        renderer_size = (size_px, size_px) if renderer_size is None else renderer_size
+        if not 16 <= size_px <= min(renderer_size):
+            raise ValueError(f"light image side {size_px} px must lie in 16..{min(renderer_size)} (the renderer's)")
         self.scene, self.table_z_m, self.size_px, self.reach_m = scene, float(table_z_m), int(size_px), reach_m
+        self.renderer_size = renderer_size
         self._valid: dict[str, np.ndarray] = {}
         self._option = mujoco.MjvOption()  # the table drawn: what lies under its top casts nothing on it
 
     def view(self, position_m: np.ndarray, target_m: np.ndarray) -> LightView:
         return LightView.at(position_m, target_m, self.size_px, self.reach_m)
 
-    def light_mask(self, view: LightView, camera: str, data: mujoco.MjData | None = None) -> np.ndarray:
-        """``(S, S)`` bool: robot, object and container pixels in the light's image (the shadow on the plane).
-
-        Drawn by the renderer of ``camera``'s image size (one GL context per size, shared with the layers).
-        """
+    def light_mask(self, view: LightView, data: mujoco.MjData | None = None) -> np.ndarray:
+        """``(S, S)`` bool: robot, object and container pixels in the light's image (the shadow on the plane)."""
         scene = self.scene
-        renderer = scene._renderer(camera)
-        renderer.update_scene(scene.data if data is None else data, camera=f"cam/{camera}", scene_option=self._option)
+        renderer = scene.renderer(*self.renderer_size, multisample=not self._own_renderer)
+        # Any camera will do: the scene's GL cameras are set to the light's below.
+        renderer.update_scene(scene.data if data is None else data, camera=-1, scene_option=self._option)
         mj_scene = renderer.scene
         pose = view.camera.T_world_from_camera
         rotation = pose[:3, :3] @ OPENCV_TO_MUJOCO_CAMERA  # MuJoCo's camera: x right, y up, looking down -z
@@ -147,7 +153,7 @@ class ShadowCaster:
             width: Give the coverage at this image width (the camera's image scaled; default its own).
         """
         if mask is None:
-            mask = self.light_mask(view, camera, data)
+            mask = self.light_mask(view, data)
         calibration = self.scene.config.cameras[camera]
         scale = 1.0 if width is None else width / calibration.width
         size = (round(calibration.width * scale), round(calibration.height * scale))
@@ -166,7 +172,7 @@ class ShadowCaster:
         The light's mask is warped into the box its corners map to (what the compositor needs per frame;
         the whole image would cost a full-frame warp). An empty shadow gives a ``(0, 0)`` array.
         """
-        mask = self.light_mask(view, camera, data)
+        mask = self.light_mask(view, data)
         rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
         if not len(rows):
             return np.zeros((0, 0), dtype=np.float32), (0, 0)

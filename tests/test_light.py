@@ -1,0 +1,123 @@
+"""Fitting the key light to the real robot's shadow: a lab scene's light is found, no shadow gives none."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from rebot_lerobot.calibrate.light import CameraShade, LightEstimate, LightFitConfig, ShadowEvidence
+from rebot_lerobot.episode import Episode
+from rebot_lerobot.frames import ArrayFrames
+from rebot_lerobot.labscene import ORIGINAL_OBJECTS, WIDOWX, lab_episode, lab_layout, render_lab_episode, scaled_layout
+from rebot_lerobot.replay.env import plan_replay
+from rebot_lerobot.synth.lighting import episode_light, fit_states, video_frame
+
+pytestmark = pytest.mark.robot_models
+
+
+@pytest.fixture(scope="module")
+def lab() -> tuple[object, Episode, dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """A WidowX lab episode at 160x120: its layout, episode (frames with the key light's shadows) and the
+    true robot-free, object-free background."""
+    layout = scaled_layout(lab_layout(WIDOWX, 0, 0), 0.25)
+    motion = lab_episode(layout, 0)
+    render = render_lab_episode(layout, motion, ORIGINAL_OBJECTS[WIDOWX])
+    episode = dataclasses.replace(motion, cameras={n: ArrayFrames(f) for n, f in render.frames.items()})
+    backgrounds = {n: np.ascontiguousarray(np.broadcast_to(b, render.frames[n].shape))
+                   for n, b in render.background.items()}  # fmt: skip
+    return layout, episode, render.frames, backgrounds
+
+
+def angle_deg(light: LightEstimate, truth_m: tuple[float, float, float]) -> float:
+    found, true = np.subtract(light.position_m, light.target_m), np.subtract(truth_m, light.target_m)
+    return float(np.degrees(np.arccos(found @ true / np.linalg.norm(found) / np.linalg.norm(true))))
+
+
+def test_the_lab_key_light_is_found_and_cached(lab, tmp_path) -> None:
+    layout, episode, frames, backgrounds = lab
+    light = episode_light(episode, frames, backgrounds, layout.cameras, plan_replay(episode), cache_dir=tmp_path)
+    assert light.position_m is not None, light.reason
+    assert angle_deg(light, layout.key_light_m) < 8.0
+    shade = light.shade("image_0")
+    assert light.explained > 0.5 and shade is not None and 0.15 < shade.strength < 0.8
+    (entry,) = tmp_path.rglob("*.json")
+    assert LightEstimate.from_json(json.loads(entry.read_text())) == light
+    entry.write_text(json.dumps({**light.to_json(), "explained": 0.123}))  # what the cache holds is what is read
+    again = episode_light(episode, frames, backgrounds, layout.cameras, plan_replay(episode), cache_dir=tmp_path)
+    assert again.explained == 0.123
+
+
+def test_no_darkening_gives_no_light(lab) -> None:
+    layout, episode, frames, _ = lab
+    # The frames as their own background: nothing is darker than it, so no light explains anything.
+    light = episode_light(episode, frames, frames, layout.cameras, plan_replay(episode))
+    assert light.position_m is None and light.shade("image_0") is None
+    assert "no light explains the darkening" in light.reason
+
+
+def test_a_shadow_off_the_robot_is_not_taken_for_its_shadow(lab) -> None:
+    layout, episode, frames, backgrounds = lab
+    # The same darkening moved by a third of the image: no light puts the twin's shadow there.
+    moved = backgrounds.copy()
+    ratio = frames["image_0"].astype(np.float32) / np.maximum(backgrounds["image_0"].astype(np.float32), 1.0)
+    shifted = np.roll(np.clip(ratio, 0.0, 1.0), frames["image_0"].shape[2] // 3, axis=2)
+    moved_frames = {"image_0": (backgrounds["image_0"] * shifted).astype(np.uint8)}
+    light = episode_light(episode, moved_frames, moved, layout.cameras, plan_replay(episode))
+    assert light.position_m is None and light.explained < 0.3
+
+
+def test_evidence_and_config_are_checked() -> None:
+    frames = np.zeros((2, 8, 8, 3), dtype=np.uint8)
+    with pytest.raises(ValueError, match="differ in number"):
+        ShadowEvidence(frames, frames[:1], np.zeros((2, 8, 8), dtype=bool))
+    with pytest.raises(ValueError, match="differ in size"):
+        ShadowEvidence(frames, frames, np.zeros((2, 4, 8), dtype=bool))
+    with pytest.raises(ValueError, match="width_px"):
+        LightFitConfig(width_px=8)
+
+
+def test_fit_frames_and_video_times() -> None:
+    assert fit_states(40, 4).tolist() == [8, 16, 23, 31]
+    from rebot_lerobot.twin.camera import camera_preset
+
+    camera = camera_preset("simplerenv_bridge")
+    camera.extra["time_offset_frames"] = 1.6  # video frame t shows state t + 1.6
+    assert video_frame(10, camera, 40) == 8 and video_frame(0, camera, 40) == 0
+
+
+def test_estimate_round_trips_through_json() -> None:
+    light = LightEstimate((0.1, -0.6, 1.5), (0.3, 0.0, 0.0), 0.52, 0.8, {"image_0": CameraShade(0.4, 6.0, 0.8)})
+    assert LightEstimate.from_json(json.loads(json.dumps(light.to_json()))) == light
+    assert LightEstimate(None, (0.3, 0.0, 0.0), 0.5, reason="none").shade("image_0") is None
+
+
+def test_cast_shadows_bring_the_composite_closer_to_the_truth(lab) -> None:
+    from dataclasses import dataclass
+
+    from rebot_lerobot.synth.variant import Variant, synthesize_variant
+    from tests.helpers import psnr
+
+    @dataclass(frozen=True)
+    class Options:
+        tracking: str = "state"
+        shadow_strength: float = 0.25
+        appearance_match: bool = False
+        layer_mesh_faces: int = 2000
+
+    layout, episode, frames, backgrounds = lab
+    plan = plan_replay(episode)
+    light = episode_light(episode, frames, backgrounds, layout.cameras, plan)
+    variant = Variant(0, "green_cube", None, seed=5)
+    # The ground truth: the same motion and lights with the new object where the variant puts it.
+    truth = render_lab_episode(layout, lab_episode(layout, 0), "green_cube", jitter_seed=variant.seed)
+    scores = []
+    for used in (None, light):
+        synthetic, _, metadata = synthesize_variant(episode, variant, layout.cameras, backgrounds, frames, Options(),
+                                                    plan=plan, light=used)  # fmt: skip
+        assert synthetic is not None
+        scores.append(psnr(np.stack(list(synthetic.cameras["image_0"])), truth.frames["image_0"]))
+    assert metadata["light"] == light.to_json()
+    assert scores[1] > scores[0] + 2.0, scores  # 21.8 -> 26.3 dB when written
