@@ -27,6 +27,7 @@ import cv2
 import mujoco
 import numpy as np
 
+from rebot_lerobot.calibrate.layer_lighting import LayerLighting
 from rebot_lerobot.timing import stage
 from rebot_lerobot.twin.scene import Scene
 from rebot_lerobot.twin.shadow import ShadowCaster, light_position
@@ -104,6 +105,8 @@ class LightEstimate:
         cameras: Camera -> its shade (cameras where the light is used).
         reason: Why no light is used, when none is.
         search: The best light's azimuth, elevation, distance and what the search tried.
+        layer: The intensities the sim layer is lit with (:mod:`rebot_lerobot.calibrate.layer_lighting`),
+            or None for the twin's own.
     """
 
     position_m: tuple[float, float, float] | None
@@ -113,6 +116,7 @@ class LightEstimate:
     cameras: dict[str, CameraShade] = field(default_factory=dict)
     reason: str | None = None
     search: dict[str, float] = field(default_factory=dict)
+    layer: LayerLighting | None = None
 
     def shade(self, camera: str) -> CameraShade | None:
         """The camera's shade, or None where no cast shadow is drawn."""
@@ -132,6 +136,7 @@ class LightEstimate:
             cameras={name: CameraShade(**shade) for name, shade in data.get("cameras", {}).items()},
             reason=data.get("reason"),
             search={k: float(v) for k, v in data.get("search", {}).items()},
+            layer=LayerLighting.from_json(data["layer"]) if data.get("layer") else None,
         )
 
 

@@ -2,10 +2,12 @@
 
 After registration and background removal, the robot-only twin is replayed (physics only) and, at a few
 states spread over the episode, the light is fitted to the real robot's shadow in every composited camera
-(:func:`rebot_lerobot.calibrate.light.fit_light`). Registration fits ``time_offset_frames`` per camera
-(video frame ``t`` shows state ``t + offset``), so each camera's evidence is read at the video frame of
-each state. The result, a light or the reason there is none, is one JSON file per episode keyed by what it
-depends on (the frames and backgrounds it read, the cameras, the twin's states and the fit's options).
+(:func:`rebot_lerobot.calibrate.light.fit_light`), and the intensities the sim layer is lit with are
+fitted to the real robot's look in the same frames (:mod:`rebot_lerobot.calibrate.layer_lighting`).
+Registration fits ``time_offset_frames`` per camera (video frame ``t`` shows state ``t + offset``), so
+each camera's evidence is read at the video frame of each state. The result, a light or the reason there
+is none, is one JSON file per episode keyed by what it depends on (the frames and backgrounds it read,
+the cameras, the twin's states and the fit's options).
 
 Layout: ``ROOT/<episode>/<hash>.json``, written atomically.
 """
@@ -24,6 +26,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from rebot_lerobot.calibrate.layer_lighting import fit_layer_lighting
 from rebot_lerobot.calibrate.light import LightEstimate, LightFitConfig, ShadowEvidence, fit_light
 from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.episode import Episode
@@ -31,7 +34,7 @@ from rebot_lerobot.paths import episode_folder
 from rebot_lerobot.replay.env import ReplayEnv, ReplayPlan
 from rebot_lerobot.timing import stage
 
-CACHE_VERSION = 1
+CACHE_VERSION = 2
 """Bumped when results change in ways the inputs and options do not capture."""
 
 logger = logging.getLogger(__name__)
@@ -102,6 +105,11 @@ def episode_light(
             for name in cameras
         }
         light = fit_light(env.scene, plan.table_height_m, states, evidence, config)
+        with stage("light fit"):
+            position = None if light.position_m is None else np.asarray(light.position_m)
+            layer = fit_layer_lighting(env.scene, states, {name: e.frames for name, e in evidence.items()},
+                                       position, np.asarray(light.target_m))  # fmt: skip
+        light = dataclasses.replace(light, layer=layer)
     finally:
         env.close()
     if light.position_m is None:

@@ -123,8 +123,8 @@ def synthesize_variant(
         extra_cameras: Cameras kept with their real frames (not composited).
         plan: The episode's replay plan, when already made (shared by every variant).
         light: The scene's fitted key light (:func:`rebot_lerobot.synth.lighting.episode_light`): the sim
-            robot and objects cast their shadow from it in the cameras it has a shade for. None: contact
-            shadows only.
+            robot and objects cast their shadow from it in the cameras it has a shade for, and are lit with
+            its layer intensities when it has them. None: contact shadows only, the twin's own lighting.
 
     Returns:
         ``(synthetic episode or None when validation rejects the replay, the replay, metadata)``.
@@ -133,6 +133,8 @@ def synthesize_variant(
         episode, object=variant.object, container=variant.container, cameras=cameras, tracking=config.tracking,
         obs_mode="state", randomize_object=True, plan=plan, max_visual_faces=config.layer_mesh_faces or None,
     )  # fmt: skip
+    if light is not None and light.layer is not None:
+        light.layer.apply(env.scene)  # before the replay: the saved states then hold the key light where it is
     # The physics runs first with the state of every frame saved; only an accepted replay is rendered
     # (rendering is ~90% of a variant's replay, and validation rejects many variants).
     states: list[mujoco.MjData] = []

@@ -119,7 +119,8 @@ def build_spec(config: SceneConfig) -> tuple[mujoco.MjSpec, RobotSpec, str]:
     spec.visual.global_.offheight = max([480, *(c.height for c in config.cameras.values())])
 
     world = spec.worldbody
-    world.add_light(name="key", pos=[0.3, -0.3, 1.5], dir=[0, 0.2, -1], diffuse=[0.5, 0.5, 0.5], castshadow=False)
+    world.add_light(name="key", pos=[0.3, -0.3, 1.5], dir=[0, 0.2, -1], diffuse=[0.5, 0.5, 0.5],
+                    specular=[0.3, 0.3, 0.3], castshadow=False)  # fmt: skip
     half_x, half_y = (s / 2 for s in config.table_size_m)
     material = ""
     if config.table_texture:
@@ -294,6 +295,32 @@ class Scene:
         return len(touching) >= 2
 
     # -- rendering ------------------------------------------------------------------------------
+
+    def set_lighting(
+        self, ambient: np.ndarray, headlight: np.ndarray, key: np.ndarray,
+        key_position_m: np.ndarray | None = None, key_target_m: np.ndarray | None = None,
+    ) -> None:  # fmt: skip
+        """Set the intensities (RGB, each ``(3,)``) the scene is drawn with: the headlight's ambient and
+        diffuse terms and the ``key`` light's diffuse (its specular follows, at the build's 0.6 of it), and
+        optionally move the key light (to ``key_position_m``, aimed at ``key_target_m``; world, metres).
+
+        MuJoCo's lighting is a sum over these terms, so a render is linear in them below saturation
+        (:mod:`rebot_lerobot.calibrate.layer_lighting` fits them to the real robot's look). A moved key
+        reaches ``data`` at the next ``mj_forward`` / step, or now for ``self.data``.
+        """
+        model = self.model
+        model.vis.headlight.ambient[:] = np.asarray(ambient, dtype=np.float32)
+        model.vis.headlight.diffuse[:] = np.asarray(headlight, dtype=np.float32)
+        light = model.light("key").id
+        model.light_diffuse[light] = np.asarray(key, dtype=np.float32)
+        model.light_specular[light] = 0.6 * np.asarray(key, dtype=np.float32)
+        if key_position_m is not None:
+            target = np.asarray(key_position_m) if key_target_m is None else np.asarray(key_target_m)
+            direction = target - np.asarray(key_position_m, dtype=np.float64)
+            norm = np.linalg.norm(direction)
+            model.light_pos[light] = key_position_m
+            model.light_dir[light] = direction / norm if norm > 0 else np.array([0.0, 0.0, -1.0])
+            mujoco.mj_kinematics(model, self.data)
 
     def _renderer(self, camera: str) -> mujoco.Renderer:
         """The renderer of the camera's image size (:meth:`renderer`)."""

@@ -1,0 +1,163 @@
+"""The intensities the sim layer is lit with, fitted to how the real robot looks in the video.
+
+The twin is drawn by three lights whose contributions add: the headlight's ambient term, the headlight's
+diffuse term (a light at the camera) and a key light (the fitted scene light when there is one, else the
+twin's default). A render is linear in their intensities, so with the robot rendered once per light at unit
+intensity (``B_ambient``, ``B_headlight``, ``B_key``), the intensities that make it look like the real robot
+solve, per colour channel, a non-negative least-squares problem over the robot's pixels:
+``min || a B_ambient + h B_headlight + k B_key - real ||^2`` with ``a, h, k >= 0``. Pixels are the twin
+robot's, eroded (its rim may show the real background where registration is a pixel off), in a few frames.
+
+The default lighting (ambient 0.4, headlight 0.5, key 0.5) lit the lab's white Panda too bright (robot +
+object region 11-14 dB against the truth); the fitted intensities are kept only when they fit the robot's
+pixels better than the default.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from itertools import combinations
+
+import cv2
+import mujoco
+import numpy as np
+
+from rebot_lerobot.twin.scene import Scene
+
+DEFAULT_LIGHTING = {"ambient": (0.4, 0.4, 0.4), "headlight": (0.5, 0.5, 0.5), "key": (0.5, 0.5, 0.5)}
+"""The twin's own intensities (:func:`rebot_lerobot.twin.scene.build_spec`)."""
+
+
+@dataclass(frozen=True)
+class LayerLighting:
+    """RGB intensities of the twin's lights for composited layers.
+
+    Attributes:
+        ambient: Headlight ambient, ``(r, g, b)``.
+        headlight: Headlight diffuse.
+        key: Key light diffuse.
+        key_position_m: Where the key light is (world, metres); None: the twin's default place.
+        key_target_m: What it is aimed at.
+        rms_default: RMS error (0..255) of the default lighting over the fitted pixels.
+        rms_fitted: RMS error of these intensities there.
+        pixels: Robot pixels fitted (all cameras and frames).
+    """
+
+    ambient: tuple[float, float, float]
+    headlight: tuple[float, float, float]
+    key: tuple[float, float, float]
+    key_position_m: tuple[float, float, float] | None
+    key_target_m: tuple[float, float, float] | None
+    rms_default: float
+    rms_fitted: float
+    pixels: int
+
+    def apply(self, scene: Scene) -> None:
+        """Light ``scene`` with these intensities (and move its key light, when fitted with one)."""
+        scene.set_lighting(np.array(self.ambient), np.array(self.headlight), np.array(self.key),
+                           None if self.key_position_m is None else np.array(self.key_position_m),
+                           None if self.key_target_m is None else np.array(self.key_target_m))  # fmt: skip
+
+    def to_json(self) -> dict[str, object]:
+        return asdict(self)
+
+    @classmethod
+    def from_json(cls, data: dict) -> LayerLighting:
+        def triple(value: object) -> tuple[float, float, float] | None:
+            return None if value is None else tuple(float(x) for x in value)  # type: ignore[union-attr,return-value]
+
+        return cls(triple(data["ambient"]), triple(data["headlight"]), triple(data["key"]),  # type: ignore[arg-type]
+                   triple(data.get("key_position_m")), triple(data.get("key_target_m")),
+                   float(data["rms_default"]), float(data["rms_fitted"]), int(data["pixels"]))  # fmt: skip
+
+
+def nonnegative_least_squares(basis: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """``x >= 0`` minimising ``|| basis @ x - target ||`` for a few unknowns (every active set tried).
+
+    Args:
+        basis: ``(n, k)`` columns, ``k`` small (here 3).
+        target: ``(n,)``.
+    """
+    k = basis.shape[1]
+    best, best_cost = np.zeros(k), float(target @ target)
+    for size in range(1, k + 1):
+        for columns in combinations(range(k), size):
+            solution, *_ = np.linalg.lstsq(basis[:, columns], target, rcond=None)
+            if (solution < 0).any():
+                continue
+            x = np.zeros(k)
+            x[list(columns)] = solution
+            residual = basis @ x - target
+            cost = float(residual @ residual)
+            if cost < best_cost:
+                best, best_cost = x, cost
+    return best
+
+
+def fit_layer_lighting(
+    scene: Scene,
+    states: Sequence[mujoco.MjData],
+    frames: dict[str, np.ndarray],
+    key_position_m: np.ndarray | None = None,
+    key_target_m: np.ndarray | None = None,
+    erode_px: int = 2,
+) -> LayerLighting | None:
+    """Intensities that make the twin robot look like the real one in ``frames``.
+
+    Args:
+        scene: The twin, robot only, with the cameras of ``frames`` registered to the video.
+        states: The twin's states (``copy.copy(scene.data)``) at the frames.
+        frames: Camera -> ``(n, H, W, 3)`` uint8 real frames at those states.
+        key_position_m: The scene's fitted light (world, metres), or None for the twin's default key.
+        key_target_m: What it is aimed at.
+        erode_px: Erosion of the twin robot's mask, pixels.
+
+    Returns:
+        The lighting, or None when there are too few robot pixels or it fits no better than the default.
+    """
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * erode_px + 1, 2 * erode_px + 1))
+    off, on = (0.0, 0.0, 0.0), (1.0, 1.0, 1.0)
+    default = tuple(DEFAULT_LIGHTING[k] for k in ("ambient", "headlight", "key"))
+    bases = {"ambient": (on, off, off), "headlight": (off, on, off), "key": (off, off, on), "default": default}
+    columns: dict[str, list[np.ndarray]] = {name: [] for name in bases}
+    real_pixels: list[np.ndarray] = []
+    try:
+        for name, (ambient, headlight, key) in bases.items():
+            scene.set_lighting(np.array(ambient), np.array(headlight), np.array(key), key_position_m, key_target_m)
+            for camera, shown in frames.items():
+                for state, real in zip(states, shown, strict=True):
+                    if key_position_m is not None:  # the saved state still holds the key where it was
+                        light = scene.model.light("key").id
+                        state.light_xpos[light] = scene.model.light_pos[light]
+                        state.light_xdir[light] = scene.model.light_dir[light]
+                    rgb, mask = scene.render_layer(camera, data=state)
+                    keep = cv2.erode(mask.astype(np.uint8), kernel).astype(bool) & (real.max(axis=-1) < 250)
+                    columns[name].append(rgb[keep].astype(np.float64))
+                    if name == "ambient":
+                        real_pixels.append(real[keep].astype(np.float64))
+    finally:
+        scene.set_lighting(*(np.array(v) for v in default))
+    target = np.concatenate(real_pixels) if real_pixels else np.zeros((0, 3))
+    if len(target) < 200:
+        return None
+    stacked = {name: np.concatenate(parts) for name, parts in columns.items()}
+    intensities = np.zeros((3, 3))  # rows: ambient, headlight, key; columns: r, g, b
+    fitted = np.zeros_like(target)
+    for channel in range(3):
+        basis = np.stack([stacked[n][:, channel] for n in ("ambient", "headlight", "key")], axis=1)
+        intensities[:, channel] = nonnegative_least_squares(basis, target[:, channel])
+        fitted[:, channel] = basis @ intensities[:, channel]
+    rms_default = float(np.sqrt(np.mean((stacked["default"] - target) ** 2)))
+    rms_fitted = float(np.sqrt(np.mean((np.clip(fitted, 0, 255) - target) ** 2)))
+    if rms_fitted >= rms_default:
+        return None
+
+    def triple(values: np.ndarray | None) -> tuple[float, float, float] | None:
+        return None if values is None else tuple(round(float(v), 4) for v in values)  # type: ignore[return-value]
+
+    return LayerLighting(
+        ambient=triple(intensities[0]), headlight=triple(intensities[1]), key=triple(intensities[2]),  # type: ignore[arg-type]
+        key_position_m=triple(key_position_m), key_target_m=triple(key_target_m),
+        rms_default=round(rms_default, 3), rms_fitted=round(rms_fitted, 3), pixels=len(target),
+    )  # fmt: skip
