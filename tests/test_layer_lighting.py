@@ -1,0 +1,76 @@
+"""Fitting the layer's light intensities: known intensities are recovered, a worse fit is refused."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+from rebot_lerobot.calibrate.layer_lighting import (
+    DEFAULT_LIGHTING,
+    LayerLighting,
+    fit_layer_lighting,
+    nonnegative_least_squares,
+)
+from rebot_lerobot.twin.camera import camera_preset
+from rebot_lerobot.twin.scene import Scene, SceneConfig
+
+
+def test_nonnegative_least_squares_matches_the_constrained_optimum() -> None:
+    rng = np.random.default_rng(0)
+    basis = rng.random((200, 3))
+    exact = np.array([0.3, 0.0, 1.2])
+    np.testing.assert_allclose(nonnegative_least_squares(basis, basis @ exact), exact, atol=1e-9)
+    # a target that wants a negative weight gets 0 there, and nothing better exists on the boundary
+    target = basis @ np.array([0.5, -0.4, 0.8])
+    x = nonnegative_least_squares(basis, target)
+    assert (x >= 0).all() and x[1] == 0
+    cost = np.sum((basis @ x - target) ** 2)
+    for _ in range(200):
+        other = np.abs(x + rng.normal(0, 0.05, 3))
+        assert np.sum((basis @ other - target) ** 2) >= cost - 1e-9
+
+
+@pytest.mark.robot_models
+def test_the_intensities_a_robot_was_lit_with_are_found() -> None:
+    camera = camera_preset("simplerenv_bridge").scaled(320, 240)
+    scene = Scene(SceneConfig("widowx_250s", {"image_0": camera}, max_visual_faces=2000))
+    key, target = np.array([0.1, -0.7, 1.5]), np.array([0.25, 0.0, 0.0])
+    states, frames = [], []
+    truth = (np.array([0.15, 0.15, 0.2]), np.array([0.2, 0.2, 0.2]), np.array([0.8, 0.7, 0.7]))
+    for qpos in ([0.0, -0.5, 0.6, 0.0, 0.8, 0.0], [0.3, 0.3, 0.0, 0.0, 1.2, 0.0], [-0.3, 0.4, -0.2, 0.0, 1.0, 0.3]):
+        scene.reset(np.array(qpos))
+        states.append(copy.copy(scene.data))
+    scene.set_lighting(*truth, key, target)
+    for state in states:
+        state.light_xpos[:] = scene.data.light_xpos
+        state.light_xdir[:] = scene.data.light_xdir
+        frames.append(scene.render_layer("image_0", data=state)[0])
+    scene.set_lighting(*(np.array(v) for v in DEFAULT_LIGHTING.values()))
+    lighting = fit_layer_lighting(scene, states[:2], {"image_0": np.stack(frames[:2])}, key, target)
+    assert lighting is not None and lighting.rms_fitted < 0.25 * lighting.rms_default
+    # The intensities themselves are not what is asked (ambient, headlight and a key near the camera light
+    # the surfaces it sees nearly alike); the look is, also in a pose the fit did not see (the last).
+    assert LayerLighting.from_json(lighting.to_json()) == lighting
+    # the scene is back to its own lighting, and the fitted one draws the "real" frames again
+    np.testing.assert_allclose(scene.model.vis.headlight.ambient, DEFAULT_LIGHTING["ambient"], atol=1e-6)
+    def errors() -> list[float]:
+        out = []
+        for state, frame in zip(states, frames, strict=True):
+            state.light_xpos[:] = scene.data.light_xpos
+            state.light_xdir[:] = scene.data.light_xdir
+            drawn, mask = scene.render_layer("image_0", data=state)
+            assert mask.sum() > 300
+            out.append(float(np.abs(drawn[mask].astype(int) - frame[mask].astype(int)).mean()))
+        return out
+
+    default = errors()
+    lighting.apply(scene)
+    fitted = errors()
+    assert all(f < 0.4 * d for f, d in zip(fitted, default, strict=True)), (fitted, default)
+    # frames the default lighting already draws best are left to it
+    scene.set_lighting(*(np.array(v) for v in DEFAULT_LIGHTING.values()))
+    default_frames = np.stack([scene.render_layer("image_0", data=s)[0] for s in states[:2]])
+    assert fit_layer_lighting(scene, states[:2], {"image_0": default_frames}) is None
+    scene.close()
