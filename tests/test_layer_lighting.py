@@ -55,6 +55,7 @@ def test_the_intensities_a_robot_was_lit_with_are_found() -> None:
     assert LayerLighting.from_json(lighting.to_json()) == lighting
     # the scene is back to its own lighting, and the fitted one draws the "real" frames again
     np.testing.assert_allclose(scene.model.vis.headlight.ambient, DEFAULT_LIGHTING["ambient"], atol=1e-6)
+
     def errors() -> list[float]:
         out = []
         for state, frame in zip(states, frames, strict=True):

@@ -22,6 +22,7 @@ from rebot_lerobot.sinks.lerobot import (
     staging_dir_for,
 )
 from rebot_lerobot.sources.samples import SamplesSource
+from tests.helpers import psnr
 
 FAST = VideoSettings(vcodec="h264", crf=18)
 
@@ -237,7 +238,11 @@ def test_a_shard_of_several_episodes_merges_like_one_shard_each(bridge_samples: 
     for ours, theirs in zip(
         _decoded_episodes(tmp_path / "grouped"), _decoded_episodes(tmp_path / "singles"), strict=True
     ):
-        np.testing.assert_array_equal(ours, theirs)
+        # The same frames, encoded twice: equal when the machine is idle, but a full suite under load once
+        # gave 3.6 % of pixels up to 6 levels apart (the encoder's threads), so what is asserted is that
+        # each episode is the same episode in the same place, to within the encoder's choices.
+        assert ours.shape == theirs.shape
+        assert psnr(ours, theirs) > 40.0
 
 
 def test_an_interrupted_shard_leaves_nothing(bridge_samples: Path, tmp_path: Path) -> None:

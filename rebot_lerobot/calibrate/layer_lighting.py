@@ -4,8 +4,9 @@ The twin is drawn by three lights whose contributions add: the headlight's ambie
 diffuse term (a light at the camera) and a key light (the fitted scene light when there is one, else the
 twin's default). A render is linear in their intensities, so with the robot rendered once per light at unit
 intensity (``B_ambient``, ``B_headlight``, ``B_key``), the intensities that make it look like the real robot
-solve, per colour channel, a non-negative least-squares problem over the robot's pixels:
-``min || a B_ambient + h B_headlight + k B_key - real ||^2`` with ``a, h, k >= 0``. Pixels are the twin
+solve a non-negative least-squares problem over the robot's pixels and channels:
+``min || a B_ambient + h B_headlight + k B_key - real ||^2`` with ``a, h, k >= 0``, one grey intensity per
+light (white lights: the real camera's white balance is the real camera's). Pixels are the twin
 robot's, eroded (its rim may show the real background where registration is a pixel off), in a few frames.
 
 The default lighting (ambient 0.4, headlight 0.5, key 0.5) lit the lab's white Panda too bright (robot +
@@ -142,12 +143,12 @@ def fit_layer_lighting(
     if len(target) < 200:
         return None
     stacked = {name: np.concatenate(parts) for name, parts in columns.items()}
-    intensities = np.zeros((3, 3))  # rows: ambient, headlight, key; columns: r, g, b
-    fitted = np.zeros_like(target)
-    for channel in range(3):
-        basis = np.stack([stacked[n][:, channel] for n in ("ambient", "headlight", "key")], axis=1)
-        intensities[:, channel] = nonnegative_least_squares(basis, target[:, channel])
-        fitted[:, channel] = basis @ intensities[:, channel]
+    # One grey intensity per light, over the three channels together: a per-channel fit on a dark robot turns
+    # its material's tint into a colour cast on everything else (lab WidowX: ambient (0.28, 0.15, 0.15)).
+    basis = np.stack([stacked[n].ravel() for n in ("ambient", "headlight", "key")], axis=1)
+    weights = nonnegative_least_squares(basis, target.ravel())
+    intensities = np.repeat(weights[:, None], 3, axis=1)  # rows: ambient, headlight, key; columns: r, g, b
+    fitted = (basis @ weights).reshape(target.shape)
     rms_default = float(np.sqrt(np.mean((stacked["default"] - target) ** 2)))
     rms_fitted = float(np.sqrt(np.mean((np.clip(fitted, 0, 255) - target) ** 2)))
     if rms_fitted >= rms_default:
