@@ -123,3 +123,18 @@ def test_cast_shadow_lies_under_the_layer() -> None:
     cast = CastShadow(np.ones((40, 40), dtype=np.float32), (0, 0), 0.5, 0.0)
     out = composite_frame(background, layer, mask, config=CompositeConfig(feather_px=0), cast=cast)
     assert (out[mask] == 50).all() and (out[~mask] == 100).all()
+
+
+def test_a_wide_penumbra_blurred_at_low_resolution_matches_the_full_blur() -> None:
+    import cv2
+
+    rng = np.random.default_rng(4)
+    coverage = cv2.resize((rng.random((12, 16)) > 0.5).astype(np.float32), (160, 120), interpolation=cv2.INTER_NEAREST)
+    for softness in (6.0, 9.6, 14.0):
+        (x0, y0, x1, y1), shading = CastShadow(coverage, (40, 30), 0.5, softness).shading_box((300, 300))
+        whole = np.zeros((300, 300), dtype=np.float32)
+        whole[30:150, 40:200] = coverage
+        size = int(2 * np.ceil(2 * softness) + 1)
+        expected = 1.0 - 0.5 * cv2.GaussianBlur(whole, (size, size), softness, borderType=cv2.BORDER_CONSTANT)
+        error = np.abs(shading - expected[y0:y1, x0:x1])
+        assert error.max() < 0.015 and error.mean() < 0.004, (softness, error.max(), error.mean())

@@ -141,11 +141,30 @@ class CastShadow:
         grown = np.zeros((h + 2 * reach, w + 2 * reach), dtype=np.float32)  # zeros beyond: the blur is exact
         grown[reach : reach + h, reach : reach + w] = self.coverage
         if self.softness_px > 0:
-            size = _kernel_size(self.softness_px)
-            grown = cv2.GaussianBlur(grown, (size, size), self.softness_px, borderType=cv2.BORDER_CONSTANT)
+            grown = _penumbra(grown, self.softness_px)
         ox, oy = bx0 - (x0 - reach), by0 - (y0 - reach)
         patch = grown[oy : oy + by1 - by0, ox : ox + bx1 - bx0]
         return (bx0, by0, bx1, by1), np.float32(1.0) - np.float32(self.strength) * patch
+
+
+def _penumbra(coverage: np.ndarray, softness_px: float) -> np.ndarray:
+    """``coverage`` blurred by a Gaussian of ``softness_px`` (2-sigma kernel, zeros beyond its border).
+
+    A wide penumbra is smooth: from 6 px on it is blurred at 1 / f of the resolution (f = softness / 3, at
+    most 4) and brought back, within 0.015 of the full blur's shading and 0.004 on average at strength 0.5
+    (``tests/test_composite.py``), at a fraction of the cost (a 10 px penumbra on a 400x550 box: a 41-tap
+    kernel over every pixel otherwise).
+    """
+    factor = min(4, int(softness_px // 3)) if softness_px >= 6 else 1
+    if factor == 1:
+        size = _kernel_size(softness_px)
+        return cv2.GaussianBlur(coverage, (size, size), softness_px, borderType=cv2.BORDER_CONSTANT)
+    h, w = coverage.shape
+    small = cv2.resize(coverage, (max(1, -(-w // factor)), max(1, -(-h // factor))), interpolation=cv2.INTER_AREA)
+    sigma = softness_px / factor
+    size = _kernel_size(sigma)
+    small = cv2.GaussianBlur(small, (size, size), sigma, borderType=cv2.BORDER_CONSTANT)
+    return cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
 
 
 def appearance_gain(
@@ -194,27 +213,28 @@ def composite_frame(
         if sx1 > sx0 and sy1 > sy0:
             shaded = (scaled, (sx0, sy0, sx1, sy1))
             boxes.append((sx0, sy0, sx1, sy1))
-    cast_shading = cast.shading_box((H, W)) if cast is not None else None
-    if cast_shading is not None:
-        boxes.append(cast_shading[0])
     rows, cols = np.flatnonzero(layer_mask.any(axis=1)), np.flatnonzero(layer_mask.any(axis=0))
     if len(rows):
         reach = _kernel_size(config.feather_px) // 2 + 1 if config.feather_px > 0 else 0
         boxes.append((max(0, cols[0] - reach), max(0, rows[0] - reach),
                       min(W, cols[-1] + reach + 1), min(H, rows[-1] + reach + 1)))  # fmt: skip
     out = background.copy()
+    cast_shading = cast.shading_box((H, W)) if cast is not None else None
+    if cast_shading is not None:
+        # The cast shadow darkens the background before the layer goes over it, in its own box: it spans the
+        # robot's whole shadow, and blending the layer over that union box cost 17 ms a 640x480 frame.
+        (cx0, cy0, cx1, cy1), patch = cast_shading
+        shaded_box = out[cy0:cy1, cx0:cx1].astype(np.float32) * patch[..., None]
+        out[cy0:cy1, cx0:cx1] = np.clip(shaded_box + 0.5, 0, 255).astype(np.uint8)
     if not boxes:
         return out
     x0, y0 = min(b[0] for b in boxes), min(b[1] for b in boxes)
     x1, y1 = max(b[2] for b in boxes), max(b[3] for b in boxes)
-    base = background[y0:y1, x0:x1].astype(np.float32)
+    base = out[y0:y1, x0:x1].astype(np.float32)
     if shaded is not None:
         scaled, (sx0, sy0, sx1, sy1) = shaded
         patch = _shadow_patch(scaled, config.shadow_blur_px, sx0, sy0, sx1, sy1)
         base[sy0 - y0 : sy1 - y0, sx0 - x0 : sx1 - x0] *= patch[..., None]
-    if cast_shading is not None:
-        (cx0, cy0, cx1, cy1), patch = cast_shading
-        base[cy0 - y0 : cy1 - y0, cx0 - x0 : cx1 - x0] *= patch[..., None]
     layer = sim_rgb[y0:y1, x0:x1].astype(np.float32)
     if config.colour_gain is not None:
         layer *= np.asarray(config.colour_gain, dtype=np.float32)
