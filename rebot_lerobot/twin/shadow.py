@@ -5,7 +5,8 @@ plane. A pinhole camera at the light sees ``p`` and its shadow on the same pixel
 pass from the light (table drawn, so that nothing below the top casts) is the shadow on the plane in that
 camera's image, and a homography (light image -> table plane -> calibrated camera) carries it into the
 camera's image. The rendering is MuJoCo's (every mesh, exact); the cost is one small segmentation pass per
-frame, drawn into a corner of the scene's existing renderer (no extra GL context), and one warp.
+frame, drawn into a corner of a camera's renderer (no extra GL context) or, for the light fit's thousands of
+passes, by a renderer of its own without multisampling, and one warp.
 
 A light here is a point (position, metres): a ceiling lamp 1-3 m away; far away it is a directional light.
 """
