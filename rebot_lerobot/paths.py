@@ -1,9 +1,14 @@
-"""Folder names from ids: the one rule every on-disk cache uses to lay out episodes and cameras."""
+"""Folder names from ids, and the atomic JSON write: the rules every on-disk cache and record follows."""
 
 from __future__ import annotations
 
+import json
+import os
 import re
+import uuid
 from pathlib import Path
+
+import numpy as np
 
 
 def safe_component(part: str) -> str:
@@ -15,3 +20,26 @@ def episode_folder(episode_id: str) -> Path:
     """A relative folder for an episode id, one level per ``/``-separated part (``bridge_v2/episode_0``)."""
     parts = [safe_component(p) for p in episode_id.split("/") if p]
     return Path(*parts) if parts else Path("_")
+
+
+def json_default(value: object) -> object:
+    """``json.dumps(default=...)`` for what records here hold besides plain types: numpy scalars and arrays,
+    paths."""
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def write_json_atomic(path: Path, data: object) -> None:
+    """Write ``data`` as JSON to ``path`` (its folder made if missing) so that a reader never sees half a file:
+    to a temporary file beside it, then renamed over it."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    # A name of its own per writer: worker processes may write the same file (the manifest) at once.
+    tmp = path.with_name(f"{path.name}.{os.getpid()}-{uuid.uuid4().hex[:8]}.tmp")
+    tmp.write_text(json.dumps(data, indent=2, default=json_default))
+    os.replace(tmp, path)

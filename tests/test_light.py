@@ -94,19 +94,12 @@ def test_estimate_round_trips_through_json() -> None:
     assert LightEstimate(None, (0.3, 0.0, 0.0), 0.5, reason="none").shade("image_0") is None
 
 
-def test_cast_shadows_bring_the_composite_closer_to_the_truth(lab) -> None:
-    from dataclasses import dataclass
-
+def test_cast_shadows_bring_the_composite_closer_to_the_truth(lab, tmp_path) -> None:
+    from rebot_lerobot.config import SynthConfig
     from rebot_lerobot.synth.variant import Variant, synthesize_variant
     from tests.helpers import psnr
 
-    @dataclass(frozen=True)
-    class Options:
-        tracking: str = "state"
-        shadow_strength: float = 0.25
-        appearance_match: bool = False
-        layer_mesh_faces: int = 2000
-
+    options = SynthConfig(source=str(tmp_path), objects=["green_cube"], out=str(tmp_path / "out"))  # push's defaults
     layout, episode, frames, backgrounds = lab
     plan = plan_replay(episode)
     light = episode_light(episode, frames, backgrounds, layout.cameras, plan)
@@ -115,7 +108,7 @@ def test_cast_shadows_bring_the_composite_closer_to_the_truth(lab) -> None:
     truth = render_lab_episode(layout, lab_episode(layout, 0), "green_cube", jitter_seed=variant.seed)
     scores = []
     for used in (None, light):
-        synthetic, _, metadata = synthesize_variant(episode, variant, layout.cameras, backgrounds, frames, Options(),
+        synthetic, _, metadata = synthesize_variant(episode, variant, layout.cameras, backgrounds, frames, options,
                                                     plan=plan, light=used)  # fmt: skip
         assert synthetic is not None
         scores.append(psnr(np.stack(list(synthetic.cameras["image_0"])), truth.frames["image_0"]))

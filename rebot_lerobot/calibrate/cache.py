@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +11,7 @@ import numpy as np
 from rebot_lerobot.calibrate.config import Registration, RegistrationConfig
 from rebot_lerobot.camera import CameraCalibration, CameraError
 from rebot_lerobot.episode import Episode
-from rebot_lerobot.paths import episode_folder, safe_component
+from rebot_lerobot.paths import episode_folder, safe_component, write_json_atomic
 
 CACHE_VERSION = 4
 """Bumped when results change in ways the parameters do not capture."""
@@ -90,15 +88,10 @@ class RegistrationCache:
         )
 
     def write(self, path: Path, result: Registration) -> None:
-        path.parent.mkdir(parents=True, exist_ok=True)
         payload = {
             "camera": result.calibration.to_json(),
             "initial": result.initial.to_json(),
             "summary": result.summary(),
             "per_episode": result.per_episode,
         }
-        # Atomic: a crash mid-write never leaves a truncated entry behind.
-        handle, temporary = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-        with os.fdopen(handle, "w") as stream:
-            json.dump(payload, stream, indent=2, default=float)
-        os.replace(temporary, path)
+        write_json_atomic(path, payload)  # a crash mid-write never leaves a truncated entry behind

@@ -24,10 +24,7 @@ import cv2
 import mujoco
 import numpy as np
 
-from rebot_lerobot.twin.scene import Scene
-
-DEFAULT_LIGHTING = {"ambient": (0.4, 0.4, 0.4), "headlight": (0.5, 0.5, 0.5), "key": (0.5, 0.5, 0.5)}
-"""The twin's own intensities (:func:`rebot_lerobot.twin.scene.build_spec`)."""
+from rebot_lerobot.twin.scene import TWIN_LIGHTING, Scene
 
 
 @dataclass(frozen=True)
@@ -118,27 +115,34 @@ def fit_layer_lighting(
         The lighting, or None when there are too few robot pixels or it fits no better than the default.
     """
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * erode_px + 1, 2 * erode_px + 1))
-    off, on = (0.0, 0.0, 0.0), (1.0, 1.0, 1.0)
-    default = tuple(DEFAULT_LIGHTING[k] for k in ("ambient", "headlight", "key"))
-    bases = {"ambient": (on, off, off), "headlight": (off, on, off), "key": (off, off, on), "default": default}
+    model, key_id = scene.model, scene.model.light("key").id
+    own = (model.vis.headlight.ambient.copy(), model.vis.headlight.diffuse.copy(), model.light_diffuse[key_id].copy())
+    own_position, own_direction = model.light_pos[key_id].copy(), model.light_dir[key_id].copy()
+    off, on = np.zeros(3), np.ones(3)
+    # The unit lights with the key where the fit puts it; "default" is what the twin draws unfitted (its own
+    # intensities, its key where it was built), the figure a fit must beat.
+    bases = {"ambient": ((on, off, off), key_position_m), "headlight": ((off, on, off), key_position_m),
+             "key": ((off, off, on), key_position_m), "default": (TWIN_LIGHTING, None)}  # fmt: skip
     columns: dict[str, list[np.ndarray]] = {name: [] for name in bases}
     real_pixels: list[np.ndarray] = []
     try:
-        for name, (ambient, headlight, key) in bases.items():
-            scene.set_lighting(np.array(ambient), np.array(headlight), np.array(key), key_position_m, key_target_m)
+        for name, (intensities, position) in bases.items():
+            if position is None:
+                scene.set_lighting(*(np.asarray(v) for v in intensities), own_position, own_position + own_direction)
+            else:
+                scene.set_lighting(*(np.asarray(v) for v in intensities), position, key_target_m)
+            for state in states:  # a saved state holds the key light where it was when saved
+                state.light_xpos[key_id] = model.light_pos[key_id]
+                state.light_xdir[key_id] = model.light_dir[key_id]
             for camera, shown in frames.items():
                 for state, real in zip(states, shown, strict=True):
-                    if key_position_m is not None:  # the saved state still holds the key where it was
-                        light = scene.model.light("key").id
-                        state.light_xpos[light] = scene.model.light_pos[light]
-                        state.light_xdir[light] = scene.model.light_dir[light]
                     rgb, mask = scene.render_layer(camera, data=state)
                     keep = cv2.erode(mask.astype(np.uint8), kernel).astype(bool) & (real.max(axis=-1) < 250)
                     columns[name].append(rgb[keep].astype(np.float64))
                     if name == "ambient":
                         real_pixels.append(real[keep].astype(np.float64))
     finally:
-        scene.set_lighting(*(np.array(v) for v in default))
+        scene.set_lighting(*own, own_position, own_position + own_direction)
     target = np.concatenate(real_pixels) if real_pixels else np.zeros((0, 3))
     if len(target) < 200:
         return None
@@ -147,7 +151,6 @@ def fit_layer_lighting(
     # its material's tint into a colour cast on everything else (lab WidowX: ambient (0.28, 0.15, 0.15)).
     basis = np.stack([stacked[n].ravel() for n in ("ambient", "headlight", "key")], axis=1)
     weights = nonnegative_least_squares(basis, target.ravel())
-    intensities = np.repeat(weights[:, None], 3, axis=1)  # rows: ambient, headlight, key; columns: r, g, b
     fitted = (basis @ weights).reshape(target.shape)
     rms_default = float(np.sqrt(np.mean((stacked["default"] - target) ** 2)))
     rms_fitted = float(np.sqrt(np.mean((np.clip(fitted, 0, 255) - target) ** 2)))
@@ -157,8 +160,9 @@ def fit_layer_lighting(
     def triple(values: np.ndarray | None) -> tuple[float, float, float] | None:
         return None if values is None else tuple(round(float(v), 4) for v in values)  # type: ignore[return-value]
 
+    ambient, headlight, key = (triple(np.full(3, w)) for w in weights)
     return LayerLighting(
-        ambient=triple(intensities[0]), headlight=triple(intensities[1]), key=triple(intensities[2]),  # type: ignore[arg-type]
+        ambient=ambient, headlight=headlight, key=key,  # type: ignore[arg-type]
         key_position_m=triple(key_position_m), key_target_m=triple(key_target_m),
         rms_default=round(rms_default, 3), rms_fitted=round(rms_fitted, 3), pixels=len(target),
     )  # fmt: skip

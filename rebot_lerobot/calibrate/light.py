@@ -167,6 +167,11 @@ class ShadowEvidence:
             )
 
 
+def _light_key(azimuth: float, elevation: float, distance: float) -> tuple[float, float, float]:
+    """A light's place in the score table: the same light reached by two searches is scored once."""
+    return round(azimuth % 360.0, 3), round(elevation, 3), round(distance, 3)
+
+
 def _apart(a: tuple[float, ...], b: tuple[float, ...], azimuth_deg: float, elevation_deg: float) -> bool:
     """Whether two grid lights are more than a grid step apart in azimuth or elevation."""
     azimuth = abs((a[0] - b[0] + 180.0) % 360.0 - 180.0)
@@ -273,7 +278,7 @@ def fit_light(
 
         def score(azimuth: float, elevation: float, distance: float) -> float:
             """Explained fraction of every camera's darkening by one light (each camera's shade kept)."""
-            key = (round(azimuth % 360.0, 3), round(elevation, 3), round(distance, 3))
+            key = _light_key(azimuth, elevation, distance)
             if key not in scores:
                 scores[key] = (0.0, {})
                 if distance >= max(config.min_distance_m, reach + 0.05) and total_energy > 0:
@@ -313,7 +318,7 @@ def fit_light(
         # threshold is no light, and diffuse lighting (real Bridge: 0.05-0.17 after a search) stops here.
         if score(*light) >= config.min_explained / 2:
             light = max((_pattern_search(start, score, config) for start in starts), key=lambda c: score(*c))
-    explained, shades = scores[(round(light[0] % 360.0, 3), round(light[1], 3), round(light[2], 3))]
+    explained, shades = scores[_light_key(*light)]
     search = {
         "azimuth_deg": round(float(light[0]) % 360.0, 2),
         "elevation_deg": round(float(light[1]), 2),

@@ -44,6 +44,7 @@ import numpy as np
 
 from rebot_lerobot.episode import Episode
 from rebot_lerobot.errors import EpisodeError, SinkError
+from rebot_lerobot.paths import json_default, write_json_atomic
 
 logger = logging.getLogger(__name__)
 
@@ -228,23 +229,6 @@ def episode_frames(episode: Episode, spec: DatasetSpec) -> Iterator[dict]:
         yield frame
 
 
-def _write_json_atomic(path: Path, data: object) -> None:
-    # A name of its own per writer: worker processes may write the same file (the manifest) at once.
-    tmp = path.with_name(f"{path.name}.{os.getpid()}-{uuid.uuid4().hex[:8]}.tmp")
-    tmp.write_text(json.dumps(data, indent=2, default=_json_default))
-    os.replace(tmp, path)
-
-
-def _json_default(value: object) -> object:
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, Path):
-        return str(value)
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
-
-
 def _disk_full_message(path: Path, what: str) -> str:
     return (
         f"no space left on the device while {what} ({path}). Finished episodes are kept in "
@@ -286,7 +270,7 @@ class LeRobotSink:
         self.repo_id = repo_id or f"local/{self.out.name}"
         self.mode = mode
         self.video = video or VideoSettings()
-        self.run_info = json.loads(json.dumps(dict(run_info or {}), default=_json_default))
+        self.run_info = json.loads(json.dumps(dict(run_info or {}), default=json_default))
         self.staging = staging_dir_for(self.out, staging_root)
         self.shards_dir = self.staging / "shards"
         self.spec: DatasetSpec | None = None
@@ -372,7 +356,7 @@ class LeRobotSink:
     def _ensure_spec(self, episode: Episode) -> DatasetSpec:
         if self.spec is None:
             self.spec = DatasetSpec.from_episode(episode, self.repo_id)
-            _write_json_atomic(self.staging / "manifest.json", {**self.spec.to_json(), "run": self.run_info})
+            write_json_atomic(self.staging / "manifest.json", {**self.spec.to_json(), "run": self.run_info})
         else:
             self.spec.check_episode(episode)
         return self.spec
@@ -461,7 +445,7 @@ class LeRobotSink:
                 )
             with (assembling / PROVENANCE_FILE).open("w") as stream:
                 for index, record in enumerate(records):
-                    stream.write(json.dumps({"episode_index": index, **record}, default=_json_default) + "\n")
+                    stream.write(json.dumps({"episode_index": index, **record}, default=json_default) + "\n")
         except OSError as exc:
             shutil.rmtree(assembling, ignore_errors=True)
             if exc.errno == errno.ENOSPC:
@@ -566,7 +550,7 @@ class ShardWriter:
 
     def skip(self, order: int, record: Mapping[str, object]) -> None:
         """Record that position ``order`` produced no episode (and why)."""
-        self.skipped.append(json.loads(json.dumps({"order": order, **dict(record)}, default=_json_default)))
+        self.skipped.append(json.loads(json.dumps({"order": order, **dict(record)}, default=json_default)))
 
     def commit(self) -> None:
         """Close the dataset, write the marker, rename the shard to its final name."""
@@ -576,7 +560,7 @@ class ShardWriter:
                     self._dataset.finalize()  # type: ignore[attr-defined]
                 self._dataset = None
             self.path.mkdir(parents=True, exist_ok=True)  # a shard of skipped positions only
-            _write_json_atomic(self.path / SHARD_MARKER, {"episodes": self.records, "skipped": self.skipped})
+            write_json_atomic(self.path / SHARD_MARKER, {"episodes": self.records, "skipped": self.skipped})
             self.sink._move_shard_into_place(self.path, self.final)
         except OSError as exc:
             self.discard()

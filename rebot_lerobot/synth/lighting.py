@@ -19,8 +19,6 @@ import dataclasses
 import hashlib
 import json
 import logging
-import os
-import tempfile
 from pathlib import Path
 
 import mujoco
@@ -30,11 +28,11 @@ from rebot_lerobot.calibrate.layer_lighting import fit_layer_lighting
 from rebot_lerobot.calibrate.light import LightEstimate, LightFitConfig, ShadowEvidence, fit_light
 from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.episode import Episode
-from rebot_lerobot.paths import episode_folder
+from rebot_lerobot.paths import episode_folder, write_json_atomic
 from rebot_lerobot.replay.env import ReplayEnv, ReplayPlan
 from rebot_lerobot.timing import stage
 
-CACHE_VERSION = 2
+CACHE_VERSION = 3
 """Bumped when results change in ways the inputs and options do not capture."""
 
 logger = logging.getLogger(__name__)
@@ -115,7 +113,7 @@ def episode_light(
     if light.position_m is None:
         logger.info("%s: no cast shadows (%s)", episode.episode_id, light.reason)
     if path is not None:
-        _write(path, light)
+        write_json_atomic(path, light.to_json())
     return light
 
 
@@ -143,11 +141,3 @@ def _read(path: Path) -> LightEstimate | None:
         return LightEstimate.from_json(json.loads(path.read_text()))
     except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError):
         return None  # a damaged entry is fitted again
-
-
-def _write(path: Path, light: LightEstimate) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(handle, "w") as stream:
-        json.dump(light.to_json(), stream, indent=2, default=float)
-    os.replace(temporary, path)

@@ -99,6 +99,10 @@ TABLE_COLLISION_BIT = 2
 real table's extent and would otherwise cut through arm links near the base (DROID's Panda stands
 beside tables whose top is above its base)."""
 
+TWIN_LIGHTING = ((0.4, 0.4, 0.4), (0.5, 0.5, 0.5), (0.5, 0.5, 0.5))
+"""The twin's own light intensities (RGB): headlight ambient, headlight diffuse, the ``key`` light's diffuse
+(its specular 0.6 of that, see :meth:`Scene.set_lighting`)."""
+
 TABLE_GEOM_GROUP = 1
 """Geom group of the table: visible in twin renders, hidden in layers composited over real video."""
 
@@ -112,15 +116,16 @@ def build_spec(config: SceneConfig) -> tuple[mujoco.MjSpec, RobotSpec, str]:
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
     spec.option.impratio = 10.0  # stiffer friction relative to normal force: grasps do not slip
     spec.option.noslip_iterations = 3
-    spec.visual.headlight.ambient = [0.4, 0.4, 0.4]
-    spec.visual.headlight.diffuse = [0.5, 0.5, 0.5]
+    ambient, headlight, key = TWIN_LIGHTING
+    spec.visual.headlight.ambient = list(ambient)
+    spec.visual.headlight.diffuse = list(headlight)
     spec.visual.headlight.specular = [0.0, 0.0, 0.0]
     spec.visual.global_.offwidth = max([640, *(c.width for c in config.cameras.values())])
     spec.visual.global_.offheight = max([480, *(c.height for c in config.cameras.values())])
 
     world = spec.worldbody
-    world.add_light(name="key", pos=[0.3, -0.3, 1.5], dir=[0, 0.2, -1], diffuse=[0.5, 0.5, 0.5],
-                    specular=[0.3, 0.3, 0.3], castshadow=False)  # fmt: skip
+    world.add_light(name="key", pos=[0.3, -0.3, 1.5], dir=[0, 0.2, -1], diffuse=list(key),
+                    specular=[0.6 * k for k in key], castshadow=False)  # fmt: skip
     half_x, half_y = (s / 2 for s in config.table_size_m)
     material = ""
     if config.table_texture:

@@ -87,7 +87,7 @@ class ShadowCaster:
             raise ValueError(f"light image side {size_px} px must lie in 16..{min(renderer_size)} (the renderer's)")
         self.scene, self.table_z_m, self.size_px, self.reach_m = scene, float(table_z_m), int(size_px), reach_m
         self.renderer_size = renderer_size
-        self._valid: dict[str, np.ndarray] = {}
+        self._valid: dict[tuple[str, int, int], np.ndarray] = {}
         self._option = mujoco.MjvOption()  # the table drawn: what lies under its top casts nothing on it
 
     def view(self, position_m: np.ndarray, target_m: np.ndarray) -> LightView:
@@ -160,10 +160,7 @@ class ShadowCaster:
         size = (round(calibration.width * scale), round(calibration.height * scale))
         homography = self._homography(view, camera, scale)
         coverage = cv2.warpPerspective(mask.astype(np.float32), homography, size, flags=cv2.INTER_LINEAR)
-        ahead = self._plane_ahead(camera)
-        if ahead.shape != coverage.shape[:2]:
-            ahead = cv2.resize(ahead, size, interpolation=cv2.INTER_NEAREST)
-        return coverage * ahead
+        return coverage * self._plane_ahead(camera, size)
 
     def cast_box(
         self, view: LightView, camera: str, data: mujoco.MjData | None = None
@@ -206,13 +203,19 @@ class ShadowCaster:
             @ np.linalg.inv(plane_homography(view.camera, self.table_z_m))
         )
 
-    def _plane_ahead(self, camera: str) -> np.ndarray:
+    def _plane_ahead(self, camera: str, size: tuple[int, int] | None = None) -> np.ndarray:
         """``(H, W)`` float32: 1 where the pixel's ray meets the table plane in front of the camera (a pixel
-        above the horizon would otherwise take the warp of a plane point behind it)."""
-        if camera not in self._valid:
-            calibration = self.scene.config.cameras[camera]
-            origin, rays = self.scene._world_rays(camera)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                along = (self.table_z_m - origin[2]) / rays[..., 2]
-            self._valid[camera] = (along > 0).astype(np.float32).reshape(calibration.height, calibration.width)
-        return self._valid[camera]
+        above the horizon would otherwise take the warp of a plane point behind it); at ``size`` ``(w, h)``
+        when given (the fit's working size), once per camera and size."""
+        calibration = self.scene.config.cameras[camera]
+        size = (calibration.width, calibration.height) if size is None else size
+        key = (camera, *size)
+        if key not in self._valid:
+            if size == (calibration.width, calibration.height):
+                origin, rays = self.scene._world_rays(camera)
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    along = (self.table_z_m - origin[2]) / rays[..., 2]
+                self._valid[key] = (along > 0).astype(np.float32).reshape(calibration.height, calibration.width)
+            else:
+                self._valid[key] = cv2.resize(self._plane_ahead(camera), size, interpolation=cv2.INTER_NEAREST)
+        return self._valid[key]
