@@ -55,8 +55,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # sibling helpers, run
 from commands import run_command
 from image_metrics import psnr, psnr_from, squared_error, ssim
 
-from rebot_lerobot.background.cache import BackgroundCache, BackgroundStage
-from rebot_lerobot.background.twin_guided import TwinGuidedSegmenter
+from rebot_lerobot.background.episode import episode_stage
 from rebot_lerobot.calibrate.light import LightEstimate
 from rebot_lerobot.camera import CameraCalibration, pose_error
 from rebot_lerobot.cli import quiet_libraries
@@ -72,6 +71,7 @@ from rebot_lerobot.replay.controller import rotation_error_rad
 from rebot_lerobot.replay.env import ReplayEnv, plan_replay
 from rebot_lerobot.sinks.lerobot import read_provenance
 from rebot_lerobot.sources.lerobot import LeRobotSource
+from rebot_lerobot.synth.lighting import shadow_tag
 from rebot_lerobot.synth.variant import Variant, synthesize_variant
 
 
@@ -164,14 +164,17 @@ def score_episode(
         true_direction = np.subtract(layout.key_light_m, light.target_m)
         cosine = found_direction @ true_direction / np.linalg.norm(found_direction) / np.linalg.norm(true_direction)
         light_error_deg = float(np.degrees(np.arccos(np.clip(cosine, -1.0, 1.0))))
-    stage = BackgroundStage(segmenter=TwinGuidedSegmenter(), cache=BackgroundCache(cache_root / "backgrounds"))
+    stage = episode_stage(cache_root / "backgrounds")
     rows = []
     for camera, synthetic in frames.items():
         truth_frames = gt.frames[camera]
         region = gt.robot_masks[camera] | gt.object_masks[camera]
         found = CameraCalibration.from_json(record["calibration"][camera])
         position_m, rotation_deg, focal = pose_error(found, layout.cameras[camera])
-        cached = stage.cache.read(stage.key(record["source_extra"]["source_episode_id"], camera))  # type: ignore[union-attr]
+        # the background the variant was composited over: with the real robot's cast shadow removed too
+        # where a light was fitted (pipeline.process_episode)
+        tag = shadow_tag(light) if light is not None and light.shade(camera) is not None else None
+        cached = stage.cache.read(stage.key(record["source_extra"]["source_episode_id"], camera, tag))  # type: ignore[union-attr]
         true_bg = np.broadcast_to(gt.background[camera], cached.background.shape)
         ideal = None if oracle is None else oracle_frames(oracle, camera)
         rows.append({

@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rebot_lerobot.background.episode import compute_backgrounds
+from rebot_lerobot.background.episode import compute_backgrounds, remove_cast_shadows
 from rebot_lerobot.calibrate.cameras import (
     CAMERA_FILE_PATTERNS,
     resolve_cameras,
@@ -59,7 +59,7 @@ from rebot_lerobot.replay.twin_render import render_robot_twin
 from rebot_lerobot.sinks.lerobot import LeRobotSink, ShardWriter, VideoSettings
 from rebot_lerobot.sources.auto import open_source
 from rebot_lerobot.sources.base import EpisodeSource, parse_episode_selection
-from rebot_lerobot.synth.lighting import episode_light
+from rebot_lerobot.synth.lighting import episode_light, real_shadows, shadow_tag
 from rebot_lerobot.synth.variant import synthesize_variant, variants_for
 from rebot_lerobot.timing import stage, stage_seconds_since, stage_totals
 from rebot_lerobot.twin.objects import resolve_object
@@ -132,18 +132,27 @@ def process_episode(
         extra = {}
         if config.keep_uncomposited:
             extra = {name: np.stack(list(f)) for name, f in episode.cameras.items() if name not in cameras}
+    light = None
     if config.background == "inpaint":
         # The robot-only twin guides segmentation only: with every background cached it is not rendered.
-        backgrounds = compute_backgrounds(
+        removed = compute_backgrounds(
             episode, real, cameras, lambda: render_robot_twin(episode, cameras, config.tracking, plan),
             config.cache_root / "backgrounds",
         )  # fmt: skip
+        if config.light == "fit":  # a shadow is seen against a clean background
+            faces = config.layer_mesh_faces or None
+            light = episode_light(episode, real, {n: b.background for n, b in removed.items()}, cameras, plan,
+                                  config.tracking, faces, config.cache_root / "lights")  # fmt: skip
+            if light.position_m is not None:  # then the real robot's shadow goes too, where the light casts it
+                removed = remove_cast_shadows(
+                    episode, real, removed,
+                    lambda: real_shadows(episode, {n: len(f) for n, f in real.items()}, cameras, plan, light,
+                                              config.tracking, faces),
+                    light.cameras, shadow_tag(light), config.cache_root / "backgrounds",
+                )  # fmt: skip
+        backgrounds = {name: b.background for name, b in removed.items()}
     else:
         backgrounds = real
-    light = None
-    if config.light == "fit" and config.background == "inpaint":  # a shadow is seen against a clean background
-        light = episode_light(episode, real, backgrounds, cameras, plan, config.tracking,
-                              config.layer_mesh_faces or None, config.cache_root / "lights")  # fmt: skip
     outcome.report = {"episode_id": episode.episode_id, "instruction": episode.instruction, "variants": [],
                       "light": light.to_json() if light is not None else None}  # fmt: skip
     # The encoder (C, without the GIL) writes one accepted variant while the next one replays and renders:

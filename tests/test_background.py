@@ -29,7 +29,7 @@ from rebot_lerobot.background import (
 from rebot_lerobot.background.__main__ import main as cli_main
 from rebot_lerobot.background.arrays import fit_channel_affine
 from rebot_lerobot.background.cache import params_hash
-from rebot_lerobot.background.masks import hysteresis
+from rebot_lerobot.background.masks import add_seen_elsewhere, hysteresis
 from rebot_lerobot.frames import VideoFileFrames
 from tests.helpers import psnr, write_video
 
@@ -355,6 +355,50 @@ def test_cache_round_trip_and_key(tmp_path: Path) -> None:
     assert params_hash(MovingForegroundSegmenter(), TemporalInpainter()) == key.params_hash
     with pytest.raises(BackgroundError, match="no cached background"):
         cache.read(CacheKey("bridge/episode_4", "image_0", key.params_hash))
+
+
+def test_added_pixels_are_kept_only_where_the_fill_can_see_behind_them() -> None:
+    masks = np.zeros((3, 4, 4), dtype=bool)
+    masks[0, 0, 0] = masks[1, 0, 1] = True
+    extra = np.zeros_like(masks)
+    extra[:, 2, 2] = True  # covered in every frame by the extra pixels alone: kept visible
+    extra[0:2, 3, 3] = True  # visible in frame 2: removed in frames 0 and 1
+    extra[1:, 0, 0] = True  # with the segmenter's frame 0, hidden everywhere: kept as the segmenter had it
+    out = add_seen_elsewhere(masks, extra)
+    assert not out[:, 2, 2].any()
+    assert out[:2, 3, 3].all() and not out[2, 3, 3]
+    np.testing.assert_array_equal(out[:, 0, 0], masks[:, 0, 0])
+    assert out[1, 0, 1]  # the segmenter's own pixels stay
+
+
+def test_rerun_removes_a_lingering_shadow_and_is_cached(tmp_path: Path) -> None:
+    frames, _, truths = square_video(num_frames=12)
+    # A shadow that lies on the same patch in 9 of 12 frames: the temporal fill takes it for background.
+    shadowed = frames.copy()
+    patch = (slice(H - 16, H - 4), slice(8, 28))
+    shadowed[:9, patch[0], patch[1]] = (shadowed[:9, patch[0], patch[1]] * 0.6).astype(np.uint8)
+    cache = BackgroundCache(tmp_path / "cache")
+    stage = BackgroundStage(cache=cache)
+    base = stage.run(shadowed, episode="e", camera="c")
+    extra = np.zeros(base.masks.shape, dtype=bool)
+    extra[:9, patch[0], patch[1]] = True
+    calls = []
+
+    def shadow() -> np.ndarray:
+        calls.append(1)
+        return extra
+
+    clean = stage.rerun(shadowed, base, shadow, "shadow-a", episode="e", camera="c")
+    region = np.zeros(base.masks.shape, dtype=bool)
+    region[:, patch[0], patch[1]] = True
+    before, after = masked_psnr(base.background, truths, region), masked_psnr(clean.background, truths, region)
+    assert after > before + 10 and after > 35, (before, after)
+    assert clean.masks[:9, patch[0], patch[1]].all() and clean.meta["also_removed"] == "shadow-a"
+    assert cache.has(stage.key("e", "c", "shadow-a")) and stage.key("e", "c", "shadow-a") != stage.key("e", "c")
+    again = stage.rerun(shadowed, base, shadow, "shadow-a", episode="e", camera="c")
+    assert calls == [1] and np.array_equal(again.background, clean.background)  # read back, not computed
+    with pytest.raises(BackgroundError, match="extra masks"):
+        stage.rerun(shadowed, base, lambda: extra[:5], "shadow-b", episode="e", camera="c")
 
 
 # --------------------------------------------------------------------------------------------------

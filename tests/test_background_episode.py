@@ -48,3 +48,16 @@ def test_grasp_out_of_view_prompts_no_object(sample: Path) -> None:
     hints_aside = background_hints(aside, twin, name)
     assert hints_aside.object_point is None
     assert hints_aside.grasp_frame == hints.grasp_frame  # the rest of the evidence is unchanged
+
+
+def test_a_shadow_relit_is_the_table_again() -> None:
+    from rebot_lerobot.background.episode import RealShadow
+
+    rng = np.random.default_rng(0)
+    table = rng.integers(60, 200, (2, 6, 8, 3)).astype(np.uint8)
+    shading = np.ones((2, 6, 8), dtype=np.float32)
+    shading[:, 2:5, 3:7] = 0.55
+    shadowed = np.round(table * shading[..., None]).astype(np.uint8)
+    relit = RealShadow(shading < 1, shading).relit(shadowed)
+    assert np.abs(relit.astype(int) - table.astype(int)).max() <= 1
+    assert np.array_equal(relit[shading == 1], shadowed[shading == 1])

@@ -114,3 +114,36 @@ def test_cast_shadows_bring_the_composite_closer_to_the_truth(lab, tmp_path) -> 
         scores.append(psnr(np.stack(list(synthetic.cameras["image_0"])), truth.frames["image_0"]))
     assert metadata["light"] == light.to_json()
     assert scores[1] > scores[0] + 2.0, scores  # 21.8 -> 26.3 dB when written
+
+
+def test_the_real_robots_shadow_is_removed_from_the_background() -> None:
+    from rebot_lerobot.background.episode import compute_backgrounds, remove_cast_shadows
+    from rebot_lerobot.replay.twin_render import render_robot_twin
+    from rebot_lerobot.synth.lighting import real_shadows, shadow_tag
+    from tests.helpers import psnr
+
+    # Lab scene 0, episode 1 at 320x240: the arm's shadow lies on part of the table in every frame where
+    # the arm does not, so the temporal fill keeps it (26.9 dB against the true background when written).
+    layout = scaled_layout(lab_layout(WIDOWX, 0, 0), 0.5)
+    motion = lab_episode(layout, 1)
+    render = render_lab_episode(layout, motion, ORIGINAL_OBJECTS[WIDOWX])
+    episode = dataclasses.replace(motion, cameras={n: ArrayFrames(f) for n, f in render.frames.items()})
+    frames, truth = render.frames, np.broadcast_to(render.background["image_0"], render.frames["image_0"].shape)
+    plan, cameras = plan_replay(episode), layout.cameras
+    removed = compute_backgrounds(episode, frames, cameras, lambda: render_robot_twin(episode, cameras, "state", plan),
+                                  None)  # fmt: skip
+    light = episode_light(episode, frames, {n: b.background for n, b in removed.items()}, cameras, plan)
+    assert light.position_m is not None, light.reason
+    shadows = real_shadows(episode, {n: len(f) for n, f in frames.items()}, cameras, plan, light)
+    shadow = shadows["image_0"]
+    assert set(shadows) == {"image_0"} and shadow.masks.shape == shadow.shading.shape == frames["image_0"].shape[:3]
+    assert 0.0 < shadow.shading.min() < 0.9 and shadow.shading.max() == 1.0
+    # What the segmenter left of the shadow (the background darker than the true one) lies in the masks
+    left = removed["image_0"].background.astype(np.float32).mean(-1) < 0.92 * truth.astype(np.float32).mean(-1)
+    assert left.mean() > 0.01 and (shadow.masks | removed["image_0"].masks)[left].mean() > 0.95
+    clean = remove_cast_shadows(episode, frames, removed, lambda: shadows, light.cameras, shadow_tag(light), None)
+    before, after = psnr(removed["image_0"].background, truth), psnr(clean["image_0"].background, truth)
+    assert after > before + 4.0, (before, after)  # 26.9 -> 33.0 dB when written
+    # No light, no shadow
+    no_light = dataclasses.replace(light, position_m=None)
+    assert real_shadows(episode, {"image_0": len(frames["image_0"])}, cameras, plan, no_light) == {}

@@ -25,6 +25,7 @@ import numpy as np
 from rebot_lerobot.background import BackgroundError
 from rebot_lerobot.background.arrays import VideoLike, as_video
 from rebot_lerobot.background.inpaint import Inpainter, TemporalInpainter
+from rebot_lerobot.background.masks import add_seen_elsewhere
 from rebot_lerobot.background.moving import MovingForegroundSegmenter
 from rebot_lerobot.background.segment import Segmenter, SegmentHints
 from rebot_lerobot.paths import episode_folder, safe_component
@@ -167,9 +168,10 @@ class BackgroundStage:
     inpainter: Inpainter = field(default_factory=TemporalInpainter)
     cache: BackgroundCache | None = None
 
-    def key(self, episode: str, camera: str) -> CacheKey:
-        """Cache key of ``(episode, camera)`` under this stage's parameters."""
-        return CacheKey(episode, camera, params_hash(self.segmenter, self.inpainter))
+    def key(self, episode: str, camera: str, tag: str | None = None) -> CacheKey:
+        """Cache key of ``(episode, camera)`` under this stage's parameters (of :meth:`rerun`'s ``tag``, if given)."""
+        hashed = params_hash(self.segmenter, self.inpainter)
+        return CacheKey(episode, camera, hashed if tag is None else f"{hashed}-{safe_component(tag)}")
 
     def params(self) -> dict[str, Any]:
         """Segmenter and inpainter parameters."""
@@ -225,6 +227,51 @@ class BackgroundStage:
                 "segment_s_per_frame": round((segmented - start) / T, 5),
                 "inpaint_s_per_frame": round((done - segmented) / T, 5),
             },
+        }
+        if self.cache is not None:
+            self.cache.write(key, result.background, masks, meta)
+        return CachedBackground(background=result.background, masks=masks, meta=meta)
+
+    def rerun(
+        self,
+        frames: VideoLike | Callable[[], VideoLike],
+        base: CachedBackground,
+        also_remove: Callable[[], np.ndarray],
+        tag: str,
+        episode: str = "?",
+        camera: str = "?",
+    ) -> CachedBackground:
+        """The background with more removed than the segmenter found, from the cache when present.
+
+        Args:
+            frames: The frames ``base`` was made of (or made to look as they would without what
+                ``also_remove`` gives: a shadow relit), or a function that makes them (called only when
+                computed).
+            base: This stage's background of the frames (:meth:`run`).
+            also_remove: Makes ``(T, H, W)`` bool pixels to remove as well (called only when computed); kept
+                only where the fill can see behind them (:func:`~rebot_lerobot.background.masks.add_seen_elsewhere`).
+            tag: Names what ``also_remove`` gives (cache key, with the stage's parameters): the same tag
+                must mean the same pixels.
+        """
+        key = self.key(episode, camera, tag)
+        if self.cache is not None and self.cache.has(key):
+            return self.cache.read(key)
+        video = as_video(frames() if callable(frames) else frames)
+        extra = np.asarray(also_remove(), dtype=bool)
+        if extra.shape != base.masks.shape:
+            raise BackgroundError(f"{episode} {camera}: extra masks {extra.shape} != masks {base.masks.shape}")
+        masks = add_seen_elsewhere(base.masks, extra)
+        start = time.perf_counter()
+        with stage("inpainting"):
+            result = self.inpainter.inpaint(video, masks)
+        meta = {
+            **base.meta,
+            "params_hash": key.params_hash,
+            "also_removed": tag,
+            "also_removed_fraction_mean": float((masks & ~base.masks).mean()),
+            "mask_fraction_mean": float(masks.mean()),
+            **result.summary(),
+            "timings": {**base.meta.get("timings", {}), "reinpaint_s": round(time.perf_counter() - start, 4)},
         }
         if self.cache is not None:
             self.cache.write(key, result.background, masks, meta)

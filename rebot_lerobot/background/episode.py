@@ -8,12 +8,13 @@ shows the robot of state ``t + offset``), so masks and tracks are read at video 
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable
+from collections.abc import Callable, Collection
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from rebot_lerobot.background.cache import BackgroundCache, BackgroundStage
+from rebot_lerobot.background.cache import BackgroundCache, BackgroundStage, CachedBackground
 from rebot_lerobot.background.segment import SegmentHints
 from rebot_lerobot.background.twin_guided import TwinGuidedSegmenter
 from rebot_lerobot.calibrate.cameras import resolve_cameras
@@ -71,13 +72,36 @@ def background_hints(calibration: CameraCalibration, twin: TwinRender, camera: s
     )
 
 
+@dataclass(frozen=True)
+class RealShadow:
+    """The real robot's cast shadow in one camera's video, as the twin casts it from the fitted light.
+
+    Attributes:
+        masks: ``(T, H, W)`` bool where it may lie (widened: the light and the camera are fitted).
+        shading: ``(T, H, W)`` float32 in (0, 1], what it multiplies the table's light by (1 = lit).
+    """
+
+    masks: np.ndarray
+    shading: np.ndarray
+
+    def relit(self, frames: np.ndarray) -> np.ndarray:
+        """``frames`` ``(T, H, W, 3)`` uint8 with the shadow's darkening undone."""
+        out = frames.astype(np.float32) / np.maximum(self.shading, 0.05)[..., None]
+        return np.clip(np.round(out), 0, 255).astype(np.uint8)
+
+
+def episode_stage(cache_dir: Path | None) -> BackgroundStage:
+    """The pipeline's background stage (twin-guided segmentation, temporal inpainting), cached in ``cache_dir``."""
+    return BackgroundStage(segmenter=TwinGuidedSegmenter(), cache=BackgroundCache(cache_dir) if cache_dir else None)
+
+
 def compute_backgrounds(
     episode: Episode,
     real: dict[str, np.ndarray],
     cameras: dict[str, CameraCalibration],
     twin: Callable[[], TwinRender],
     cache_dir: Path | None,
-) -> dict[str, np.ndarray]:
+) -> dict[str, CachedBackground]:
     """The real background per camera (robot and original object removed), cached per episode.
 
     Args:
@@ -89,16 +113,56 @@ def compute_backgrounds(
         cache_dir: Background cache folder, or None for no cache.
 
     Returns:
-        Camera -> ``(T, H, W, 3)`` uint8 background.
+        Camera -> background (``.background`` ``(T, H, W, 3)`` uint8) and the removed pixels.
     """
-    stage = BackgroundStage(segmenter=TwinGuidedSegmenter(), cache=BackgroundCache(cache_dir) if cache_dir else None)
+    stage = episode_stage(cache_dir)
     rendered = functools.cache(twin)
     return {
         name: stage.run(
             frames, episode.episode_id, name, lambda name=name: background_hints(cameras[name], rendered(), name)
-        ).background
+        )
         for name, frames in real.items()
     }
+
+
+def remove_cast_shadows(
+    episode: Episode,
+    real: dict[str, np.ndarray],
+    backgrounds: dict[str, CachedBackground],
+    shadows: Callable[[], dict[str, RealShadow]],
+    shadow_cameras: Collection[str],
+    tag: str,
+    cache_dir: Path | None,
+) -> dict[str, CachedBackground]:
+    """The backgrounds with the real robot's cast shadow removed as well.
+
+    The segmenter removes what moves with the robot; its shadow on the table moves too but lies outside
+    the robot, and where it stays for most of the video the temporal fill keeps it (a dark patch beside
+    which the synthetic robot's own shadow is then drawn). With the scene's light fitted, the twin's shadow
+    says where the real one fell and how dark it is: the frames are relit there (divided by the shadow's
+    shading) and those pixels inpainted from the frames where they are lit; where no frame shows them lit,
+    the relit pixels stay. Lab WidowX episode 1 (640x480, ad-hoc): 26.1 -> 32.0 dB against the true
+    background; masking alone 26.1, relighting alone 32.0.
+
+    Args:
+        episode: The source episode (its id keys the cache).
+        real: Camera -> ``(T, H, W, 3)`` uint8 real frames.
+        backgrounds: Camera -> its background from :func:`compute_backgrounds`.
+        shadows: Makes camera -> its shadow for ``shadow_cameras`` (called once, and only when one of their
+            backgrounds is not in the cache).
+        shadow_cameras: The cameras the light casts a shadow in; the others keep their background.
+        tag: Identifies the shadows (the light they come from) in the cache key.
+        cache_dir: Background cache folder, or None for no cache.
+    """
+    stage = episode_stage(cache_dir)
+    made = functools.cache(shadows)
+    out = dict(backgrounds)
+    for name in (n for n in backgrounds if n in shadow_cameras):
+        out[name] = stage.rerun(
+            lambda name=name: made()[name].relit(real[name]), backgrounds[name], lambda name=name: made()[name].masks,
+            tag, episode.episode_id, name,
+        )  # fmt: skip
+    return out
 
 
 def twin_guidance(

@@ -58,3 +58,15 @@ def temporal_close(masks: np.ndarray) -> np.ndarray:
     if masks.shape[0] >= 3:
         closed[1:-1] |= masks[:-2] & masks[2:]
     return closed
+
+
+def add_seen_elsewhere(masks: np.ndarray, extra: np.ndarray) -> np.ndarray:
+    """``masks | extra``, ``(T, H, W)`` bool, except at pixels the union would hide in every frame that
+    ``masks`` alone leaves visible in some: there the extra pixels are dropped, since a temporal fill
+    has nothing to put in their place (a shadow that never leaves a pixel is part of what is seen there).
+    """
+    union = masks | extra
+    keep_visible = union.all(axis=0) & ~masks.all(axis=0)
+    if keep_visible.any():
+        union[:, keep_visible] = masks[:, keep_visible]
+    return union

@@ -24,13 +24,38 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from rebot_lerobot.background.episode import RealShadow, masks_at_video_times
+from rebot_lerobot.background.masks import dilate_masks
 from rebot_lerobot.calibrate.layer_lighting import fit_layer_lighting
 from rebot_lerobot.calibrate.light import LightEstimate, LightFitConfig, ShadowEvidence, fit_light
 from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.episode import Episode
 from rebot_lerobot.paths import episode_folder, write_json_atomic
 from rebot_lerobot.replay.env import ReplayEnv, ReplayPlan
+from rebot_lerobot.synth.composite import CastShadow
 from rebot_lerobot.timing import stage
+from rebot_lerobot.twin.scene import Scene
+from rebot_lerobot.twin.shadow import LightView, ShadowCaster
+
+LIGHT_IMAGE_PX = 320
+"""Most pixels on a side of the light's image the cast shadows are drawn from (and at most the first
+camera's height, whose renderer draws it): a light 2 m away seeing the WidowX's workspace puts 3 mm of
+table in a pixel, about 4 of Bridge's 640x480 pixels. Lab WidowX episodes (true camera and background,
+ad-hoc): 192 px left the shadow blocky; 240 / 320 / 480 px gave whole frames within 0.1 dB of each other
+(29.41-29.58 and 31.11-31.72 dB), at 6.6 ms a light image at 320 and 11 ms at 480 on this CPU."""
+
+
+def light_caster(
+    scene: Scene, cameras: dict[str, CameraCalibration], table_z_m: float, light: LightEstimate
+) -> tuple[ShadowCaster, LightView]:
+    """The caster of ``light``'s shadows on the table plane in ``cameras`` (a light with a position), its view
+    drawn by the first camera's renderer (no new GL context), :data:`LIGHT_IMAGE_PX` at most."""
+    assert light.position_m is not None
+    first = next(iter(cameras.values()))
+    size = min(LIGHT_IMAGE_PX, first.width, first.height)
+    caster = ShadowCaster(scene, table_z_m, size, light.reach_m, renderer_size=(first.height, first.width))
+    return caster, caster.view(np.asarray(light.position_m), np.asarray(light.target_m))
+
 
 CACHE_VERSION = 3
 """Bumped when results change in ways the inputs and options do not capture."""
@@ -141,3 +166,86 @@ def _read(path: Path) -> LightEstimate | None:
         return LightEstimate.from_json(json.loads(path.read_text()))
     except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError):
         return None  # a damaged entry is fitted again
+
+
+SHADOW_MARGIN_FRACTION = 0.01
+"""Margin added around the twin's cast shadow when the real one is removed from the background, fraction of
+the image diagonal (the light and the camera are fitted, not known), beyond its penumbra."""
+
+
+def shadow_tag(light: LightEstimate) -> str:
+    """Names the shadows a light casts (for the background cache): the light, and the masks' version."""
+    blob = json.dumps({"light": light.to_json(), "margin": SHADOW_MARGIN_FRACTION, "version": 1}, sort_keys=True,
+                      default=str)  # fmt: skip
+    return "shadow-" + hashlib.sha256(blob.encode()).hexdigest()[:12]
+
+
+def real_shadows(
+    episode: Episode,
+    num_frames: dict[str, int],
+    cameras: dict[str, CameraCalibration],
+    plan: ReplayPlan,
+    light: LightEstimate,
+    tracking: str = "state",
+    max_visual_faces: int | None = 2000,
+) -> dict[str, RealShadow]:
+    """Where the real robot's cast shadow lies in each camera the light casts in, and how dark, at video times.
+
+    The robot-only twin is replayed (physics only) and its shadow cast from the fitted light onto the table
+    plane (:class:`~rebot_lerobot.twin.shadow.ShadowCaster`) with the camera's strength and penumbra, as a
+    variant's is drawn (:class:`~rebot_lerobot.synth.composite.CastShadow`); the mask is the shadow widened
+    by 2.5 penumbra sigmas and :data:`SHADOW_MARGIN_FRACTION`.
+
+    Args:
+        episode: The source episode.
+        num_frames: Camera -> video frames.
+        cameras: Camera -> calibration at the frames' size.
+        plan: The episode's replay plan (its table height is the plane the shadow falls on).
+        light: The fitted light.
+        tracking: Replay tracking mode.
+        max_visual_faces: Visual mesh budget of the twin.
+
+    Returns:
+        Camera -> its shadow, for the cameras with a shade (none when the light has no position).
+    """
+    shaded = {name: c for name, c in cameras.items() if light.shade(name) is not None}
+    if light.position_m is None or not shaded:
+        return {}
+    env = ReplayEnv(episode, object=None, cameras=shaded, tracking=tracking, obs_mode="state", plan=plan,
+                    max_visual_faces=max_visual_faces)  # fmt: skip
+    caster, view = light_caster(env.scene, shaded, plan.table_height_m, light)
+    cast: dict[str, list[CastShadow]] = {name: [] for name in shaded}
+
+    def keep(t: int, observation: dict) -> None:
+        mask = caster.light_mask(view)
+        for name in shaded:
+            shade = light.shade(name)
+            assert shade is not None
+            coverage, origin = caster.cast_box(view, name, mask=mask)
+            cast[name].append(CastShadow(coverage, origin, shade.strength, shade.softness_px))
+
+    try:
+        with stage("light fit"):
+            env.replay(frame_callback=keep)
+    finally:
+        env.close()
+    out = {}
+    for name, calibration in shaded.items():
+        H, W = calibration.height, calibration.width
+        masks = np.zeros((len(cast[name]), H, W), dtype=bool)
+        shading = np.ones((len(cast[name]), H, W), dtype=np.float32)
+        for t, shadow in enumerate(cast[name]):
+            x0, y0 = shadow.origin
+            h, w = shadow.coverage.shape
+            masks[t, y0 : y0 + h, x0 : x0 + w] = shadow.coverage > 0.02
+            box = shadow.shading_box((H, W))
+            if box is not None:
+                (bx0, by0, bx1, by1), patch = box
+                shading[t, by0:by1, bx0:bx1] = patch
+        radius = round(2.5 * cast[name][0].softness_px + SHADOW_MARGIN_FRACTION * np.hypot(W, H)) if cast[name] else 0
+        # video frame t shows state t + offset (nearest state for the shading; both neighbours for the mask)
+        shift = float(calibration.extra.get("time_offset_frames", 0.0) or 0.0)
+        index = np.clip(np.arange(num_frames[name]), 0, len(masks) - 1)  # a video a frame longer or shorter
+        nearest = np.clip(index + round(shift), 0, len(masks) - 1)
+        out[name] = RealShadow(masks_at_video_times(dilate_masks(masks, radius), shift)[index], shading[nearest])
+    return out

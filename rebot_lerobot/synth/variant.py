@@ -25,15 +25,8 @@ from rebot_lerobot.frames import ArrayFrames
 from rebot_lerobot.replay.env import ReplayEnv, ReplayPlan, ReplayResult
 from rebot_lerobot.synth.composite import CastShadow, CompositeConfig, ShadowBlob, appearance_gain, composite_frame
 from rebot_lerobot.synth.instruction import rewrite_instruction
+from rebot_lerobot.synth.lighting import light_caster
 from rebot_lerobot.timing import stage
-from rebot_lerobot.twin.shadow import ShadowCaster
-
-LIGHT_IMAGE_PX = 320
-"""Most pixels on a side of the light's image the cast shadows are drawn from (and at most the first
-camera's height, whose renderer draws it): a light 2 m away seeing the WidowX's workspace puts 3 mm of
-table in a pixel, about 4 of Bridge's 640x480 pixels. Lab WidowX episodes (true camera and background,
-ad-hoc): 192 px left the shadow blocky; 240 / 320 / 480 px gave whole frames within 0.1 dB of each other
-(29.41-29.58 and 31.11-31.72 dB), at 6.6 ms a light image at 320 and 11 ms at 480 on this CPU."""
 
 
 class VariantPlan(Protocol):
@@ -174,10 +167,7 @@ def synthesize_variant(
     composited: dict[str, ArrayFrames] = {}
     caster, view = None, None
     if light is not None and light.position_m is not None:
-        first = next(iter(cameras.values()))  # the light's view drawn by that camera's renderer: no new context
-        size = min(LIGHT_IMAGE_PX, first.width, first.height)
-        caster = ShadowCaster(env.scene, table_z, size, light.reach_m, renderer_size=(first.height, first.width))
-        view = caster.view(np.asarray(light.position_m), np.asarray(light.target_m))
+        caster, view = light_caster(env.scene, cameras, table_z, light)
     for name, calibration in cameras.items():
         out = np.empty_like(real[name])
         gain = None

@@ -163,14 +163,16 @@ class ShadowCaster:
         return coverage * self._plane_ahead(camera, size)
 
     def cast_box(
-        self, view: LightView, camera: str, data: mujoco.MjData | None = None
+        self, view: LightView, camera: str, data: mujoco.MjData | None = None, mask: np.ndarray | None = None
     ) -> tuple[np.ndarray, tuple[int, int]]:
         """The shadow coverage of :meth:`cast` over the box it lies in only: ``((h, w) float32, (x0, y0))``.
 
-        The light's mask is warped into the box its corners map to (what the compositor needs per frame;
-        the whole image would cost a full-frame warp). An empty shadow gives a ``(0, 0)`` array.
+        The light's mask (``mask``, when already rendered by :meth:`light_mask`) is warped into the box its
+        corners map to (what the compositor needs per frame; the whole image would cost a full-frame warp).
+        An empty shadow gives a ``(0, 0)`` array.
         """
-        mask = self.light_mask(view, data)
+        if mask is None:
+            mask = self.light_mask(view, data)
         rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
         if not len(rows):
             return np.zeros((0, 0), dtype=np.float32), (0, 0)
