@@ -144,10 +144,11 @@ def process_episode(
             light = episode_light(episode, real, {n: b.background for n, b in removed.items()}, cameras, plan,
                                   config.tracking, faces, config.cache_root / "lights")  # fmt: skip
             if light.position_m is not None:  # then the real robot's shadow goes too, where the light casts it
+                found = light
+                lengths = {name: len(frames) for name, frames in real.items()}
                 removed = remove_cast_shadows(
                     episode, real, removed,
-                    lambda: real_shadows(episode, {n: len(f) for n, f in real.items()}, cameras, plan, light,
-                                              config.tracking, faces),
+                    lambda: real_shadows(episode, lengths, cameras, plan, found, config.tracking, faces),
                     light.cameras, shadow_tag(light), config.cache_root / "backgrounds",
                 )  # fmt: skip
         backgrounds = {name: b.background for name, b in removed.items()}
