@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from rebot_lerobot.background import BackgroundError
 from rebot_lerobot.background.episode import background_hints, masks_at_video_times, shift_track
 from rebot_lerobot.calibrate.cameras import resolve_cameras
 from rebot_lerobot.camera import CameraCalibration
@@ -56,8 +57,11 @@ def test_a_shadow_relit_is_the_table_again() -> None:
     rng = np.random.default_rng(0)
     table = rng.integers(60, 200, (2, 6, 8, 3)).astype(np.uint8)
     shading = np.ones((2, 6, 8), dtype=np.float32)
-    shading[:, 2:5, 3:7] = 0.55
+    shading[0, 2:5, 3:7] = 0.55  # frame 0 shadowed in a box, frame 1 lit
     shadowed = np.round(table * shading[..., None]).astype(np.uint8)
-    relit = RealShadow(shading < 1, shading).relit(shadowed)
+    boxes = [((3, 2, 7, 5), shading[0, 2:5, 3:7]), None]
+    relit = RealShadow(shading < 1, boxes).relit(shadowed)
     assert np.abs(relit.astype(int) - table.astype(int)).max() <= 1
     assert np.array_equal(relit[shading == 1], shadowed[shading == 1])
+    with pytest.raises(BackgroundError, match="shading boxes"):
+        RealShadow(shading < 1, boxes[:1])

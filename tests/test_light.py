@@ -136,8 +136,9 @@ def test_the_real_robots_shadow_is_removed_from_the_background() -> None:
     assert light.position_m is not None, light.reason
     shadows = real_shadows(episode, {n: len(f) for n, f in frames.items()}, cameras, plan, light)
     shadow = shadows["image_0"]
-    assert set(shadows) == {"image_0"} and shadow.masks.shape == shadow.shading.shape == frames["image_0"].shape[:3]
-    assert 0.0 < shadow.shading.min() < 0.9 and shadow.shading.max() == 1.0
+    assert set(shadows) == {"image_0"} and shadow.masks.shape == frames["image_0"].shape[:3]
+    darkest = min(float(box[1].min()) for box in shadow.shading if box is not None)
+    assert len(shadow.shading) == len(frames["image_0"]) and 0.0 < darkest < 0.9
     # What the segmenter left of the shadow (the background darker than the true one) lies in the masks
     left = removed["image_0"].background.astype(np.float32).mean(-1) < 0.92 * truth.astype(np.float32).mean(-1)
     assert left.mean() > 0.01 and (shadow.masks | removed["image_0"].masks)[left].mean() > 0.95

@@ -8,12 +8,13 @@ shows the robot of state ``t + offset``), so masks and tracks are read at video 
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable, Collection
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from rebot_lerobot.background import BackgroundError
 from rebot_lerobot.background.cache import BackgroundCache, BackgroundStage, CachedBackground
 from rebot_lerobot.background.segment import SegmentHints
 from rebot_lerobot.background.twin_guided import TwinGuidedSegmenter
@@ -78,16 +79,28 @@ class RealShadow:
 
     Attributes:
         masks: ``(T, H, W)`` bool where it may lie (widened: the light and the camera are fitted).
-        shading: ``(T, H, W)`` float32 in (0, 1], what it multiplies the table's light by (1 = lit).
+        shading: Per frame, ``((x0, y0, x1, y1), (y1 - y0, x1 - x0) float32)``: what the shadow multiplies
+            the table's light by over the box it darkens (1 = lit, elsewhere too), or None for no shadow.
+            Boxes, not whole frames: a float per pixel and frame would outweigh the video.
     """
 
     masks: np.ndarray
-    shading: np.ndarray
+    shading: Sequence[tuple[tuple[int, int, int, int], np.ndarray] | None]
+
+    def __post_init__(self) -> None:
+        if len(self.shading) != len(self.masks):
+            raise BackgroundError(f"shadow: {len(self.shading)} shading boxes for {len(self.masks)} masks")
 
     def relit(self, frames: np.ndarray) -> np.ndarray:
         """``frames`` ``(T, H, W, 3)`` uint8 with the shadow's darkening undone."""
-        out = frames.astype(np.float32) / np.maximum(self.shading, 0.05)[..., None]
-        return np.clip(np.round(out), 0, 255).astype(np.uint8)
+        out = np.array(frames, dtype=np.uint8, copy=True)
+        for t, box in enumerate(self.shading):
+            if box is None:
+                continue
+            (x0, y0, x1, y1), patch = box
+            lit = frames[t, y0:y1, x0:x1].astype(np.float32) / np.maximum(patch, 0.05)[..., None]
+            out[t, y0:y1, x0:x1] = np.clip(np.round(lit), 0, 255).astype(np.uint8)
+        return out
 
 
 def episode_stage(cache_dir: Path | None) -> BackgroundStage:

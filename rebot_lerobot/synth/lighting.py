@@ -233,19 +233,16 @@ def real_shadows(
     for name, calibration in shaded.items():
         H, W = calibration.height, calibration.width
         masks = np.zeros((len(cast[name]), H, W), dtype=bool)
-        shading = np.ones((len(cast[name]), H, W), dtype=np.float32)
         for t, shadow in enumerate(cast[name]):
             x0, y0 = shadow.origin
             h, w = shadow.coverage.shape
             masks[t, y0 : y0 + h, x0 : x0 + w] = shadow.coverage > 0.02
-            box = shadow.shading_box((H, W))
-            if box is not None:
-                (bx0, by0, bx1, by1), patch = box
-                shading[t, by0:by1, bx0:bx1] = patch
+        shading = [shadow.shading_box((H, W)) for shadow in cast[name]]
         radius = round(2.5 * cast[name][0].softness_px + SHADOW_MARGIN_FRACTION * np.hypot(W, H)) if cast[name] else 0
         # video frame t shows state t + offset (nearest state for the shading; both neighbours for the mask)
         shift = float(calibration.extra.get("time_offset_frames", 0.0) or 0.0)
         index = np.clip(np.arange(num_frames[name]), 0, len(masks) - 1)  # a video a frame longer or shorter
         nearest = np.clip(index + round(shift), 0, len(masks) - 1)
-        out[name] = RealShadow(masks_at_video_times(dilate_masks(masks, radius), shift)[index], shading[nearest])
+        out[name] = RealShadow(masks_at_video_times(dilate_masks(masks, radius), shift)[index],
+                               [shading[t] for t in nearest])  # fmt: skip
     return out
