@@ -71,7 +71,7 @@ from rebot_lerobot.replay.controller import rotation_error_rad
 from rebot_lerobot.replay.env import ReplayEnv, plan_replay
 from rebot_lerobot.sinks.lerobot import read_provenance
 from rebot_lerobot.sources.lerobot import LeRobotSource
-from rebot_lerobot.synth.lighting import shadow_tag
+from rebot_lerobot.synth.lighting import recorded_shadow_tag
 from rebot_lerobot.synth.variant import Variant, synthesize_variant
 
 
@@ -173,7 +173,7 @@ def score_episode(
         position_m, rotation_deg, focal = pose_error(found, layout.cameras[camera])
         # the background the variant was composited over: with the real robot's cast shadow removed too
         # where a light was fitted (pipeline.process_episode)
-        tag = shadow_tag(light) if light is not None and light.shade(camera) is not None else None
+        tag = recorded_shadow_tag(extra.get("light"), camera)
         cached = stage.cache.read(stage.key(record["source_extra"]["source_episode_id"], camera, tag))  # type: ignore[union-attr]
         true_bg = np.broadcast_to(gt.background[camera], cached.background.shape)
         ideal = None if oracle is None else oracle_frames(oracle, camera)

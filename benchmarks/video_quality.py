@@ -43,13 +43,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # sibling helpers, run as a script or with -m
 from image_metrics import ssim
 
-from rebot_lerobot.background.cache import BackgroundCache, BackgroundStage
-from rebot_lerobot.background.twin_guided import TwinGuidedSegmenter
+from rebot_lerobot.background.episode import episode_stage
 from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.cli import quiet_libraries
 from rebot_lerobot.replay.twin_render import render_robot_twin
 from rebot_lerobot.sinks.lerobot import read_provenance
 from rebot_lerobot.sources.lerobot import LeRobotSource
+from rebot_lerobot.synth.lighting import recorded_shadow_tag
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 STATIC_LEVELS = 6.0
@@ -183,8 +183,9 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         args.source, args.synthetic = prepare_bridge(args.out)
     source, output = LeRobotSource(str(args.source)), LeRobotSource(str(args.synthetic))
-    cache = BackgroundCache(Path(str(args.synthetic) + ".rebot-cache") / "backgrounds")
-    stage = BackgroundStage(segmenter=TwinGuidedSegmenter(), cache=cache)
+    stage = episode_stage(Path(str(args.synthetic) + ".rebot-cache") / "backgrounds")
+    cache = stage.cache
+    assert cache is not None
     rows = []
     for record in read_provenance(args.synthetic):
         episode = source.load(int(record["source_episode_index"]))
@@ -196,7 +197,9 @@ def main(argv: list[str] | None = None) -> int:
             fake = np.stack(list(synthetic.cameras[camera]))
             found = figures(real, fake, masks[camera])
             flat = {f"{kind}_{name}": value for kind, values in found.items() for name, value in values.items()}
-            key = stage.key(episode.episode_id, camera)
+            # the background the variants were composited over (the real robot's shadow removed where a light was)
+            tag = recorded_shadow_tag(record["source_extra"].get("light"), camera)
+            key = stage.key(episode.episode_id, camera, tag)
             # The background stage's own output (lossless): is the flicker there already, or added after it?
             flat["background_flicker"] = (flicker(cache.read(key).background, static_pixels(real)) if cache.has(key)
                                           else float("nan"))  # fmt: skip

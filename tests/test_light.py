@@ -92,6 +92,14 @@ def test_estimate_round_trips_through_json() -> None:
     light = LightEstimate((0.1, -0.6, 1.5), (0.3, 0.0, 0.0), 0.52, 0.8, {"image_0": CameraShade(0.4, 6.0, 0.8)})
     assert LightEstimate.from_json(json.loads(json.dumps(light.to_json()))) == light
     assert LightEstimate(None, (0.3, 0.0, 0.0), 0.5, reason="none").shade("image_0") is None
+    # the background a synthetic episode used is found again from the light its provenance records
+    from rebot_lerobot.synth.lighting import recorded_shadow_tag, shadow_tag
+
+    recorded = json.loads(json.dumps(light.to_json()))
+    assert recorded_shadow_tag(recorded, "image_0") == shadow_tag(light)
+    assert recorded_shadow_tag(recorded, "image_1") is None and recorded_shadow_tag(None, "image_0") is None
+    moved = dataclasses.replace(light, position_m=(0.2, -0.6, 1.5))
+    assert shadow_tag(moved) != shadow_tag(light)
 
 
 def test_cast_shadows_bring_the_composite_closer_to_the_truth(lab, tmp_path) -> None:

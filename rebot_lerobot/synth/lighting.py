@@ -180,6 +180,13 @@ def shadow_tag(light: LightEstimate) -> str:
     return "shadow-" + hashlib.sha256(blob.encode()).hexdigest()[:12]
 
 
+def recorded_shadow_tag(light: dict | None, camera: str) -> str | None:
+    """The background cache tag (:func:`shadow_tag`) of ``camera``'s background in a synthetic episode whose
+    provenance recorded ``light`` (``source_extra["light"]``), None where the light cast no shadow there."""
+    estimate = LightEstimate.from_json(light) if light else None
+    return shadow_tag(estimate) if estimate is not None and estimate.shade(camera) is not None else None
+
+
 def real_shadows(
     episode: Episode,
     num_frames: dict[str, int],
