@@ -49,14 +49,16 @@ def _save_png(path: Path, rgb: np.ndarray) -> str:
 
 
 def distance_plot(
-    distance_m: np.ndarray, t_grasp: int | None, t_release: int | None, threshold_m: float, width: int = 480
-) -> np.ndarray:
-    """``(200, width, 3)`` RGB plot of the object-to-gripper distance (cm) per frame."""
+    distance_m: np.ndarray, t_grasp: int | None, t_release: int | None, threshold_m: float, width: int = 480,
+    num_frames: int | None = None,
+) -> np.ndarray:  # fmt: skip
+    """``(200, width, 3)`` RGB plot of the object-to-gripper distance (cm) per frame, over ``num_frames`` frames
+    (default the curve's length; a rejected replay's curve ends where it stopped)."""
     height, margin = 200, 30
     image = np.full((height, width, 3), 255, dtype=np.uint8)
     values = np.nan_to_num(np.asarray(distance_m, dtype=np.float64) * 100.0, nan=0.0)
     top = max(float(values.max()), threshold_m * 100 * 1.5, 1.0)
-    count = max(len(values) - 1, 1)
+    count = max(max(len(values), num_frames or 0) - 1, 1)
 
     def x(t: float) -> int:
         return int(margin + (width - 2 * margin) * t / count)
@@ -102,9 +104,8 @@ def save_variant_assets(
     assets: dict[str, str] = {}
     threshold = 0.05
     if validation is not None:
-        assets["curve"] = "assets/" + _save_png(
-            assets_dir / f"{stem}_curve.png", distance_plot(validation.distance_m, t_grasp, t_release, threshold)
-        )
+        curve = distance_plot(validation.distance_m, t_grasp, t_release, threshold, num_frames=episode.length)
+        assets["curve"] = "assets/" + _save_png(assets_dir / f"{stem}_curve.png", curve)
     camera = next(iter(real))
     frames = _key_frames(episode.length, t_grasp, t_release)
     rows = [

@@ -58,6 +58,18 @@ def test_scripted_pick_place_carries_a_cube_and_rejects_what_cannot_work(scripte
     # validation is not vacuous: the same cube 10 cm from the grasp point is not carried
     shifted = ReplayEnv(scripted, object="green_cube", obs_mode="state", object_offset_m=(0.1, 0.0)).replay()
     assert not shifted.validation.accepted and "left the gripper" in shifted.validation.reason
+    # stopped at its first failing frame, a rejected replay is rejected alike and plays fewer frames
+    frames: list[int] = []
+    stopped = ReplayEnv(scripted, object="green_cube", obs_mode="state", object_offset_m=(0.1, 0.0)).replay(
+        frame_callback=lambda t, obs: frames.append(t), stop_when_rejected=True
+    )
+    assert not stopped.validation.accepted and stopped.validation.reason == shifted.validation.reason.replace(
+        f"{shifted.validation.max_distance_m * 100:.1f}", f"{stopped.validation.max_distance_m * 100:.1f}"
+    )
+    assert frames == list(range(len(frames))) and len(frames) == len(stopped.object_center_m) < scripted.length
+    # an accepted one plays to the end, as without
+    again = ReplayEnv(scripted, object="green_cube", obs_mode="state").replay(stop_when_rejected=True)
+    assert again.validation.accepted and np.array_equal(again.object_center_m, carried.object_center_m)
 
 
 def test_policy_rollout_reports_success(scripted) -> None:  # type: ignore[no-untyped-def]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from rebot_lerobot.replay.events import GraspEvents
-from rebot_lerobot.replay.validate import ValidationConfig, validate_replay
+from rebot_lerobot.replay.validate import ValidationConfig, fails_at, validate_replay, validation_window
 
 EVENTS = GraspEvents(5, 15, [(5, 15)])
 
@@ -50,3 +50,27 @@ def test_sinking_and_no_grasp_and_divergence() -> None:
     assert validate_replay(obj, gripper, GraspEvents(None, None, [], "no grasp: x"), 0.0).reason == "no grasp: x"
     obj[3, 0] = np.nan
     assert "diverged" in validate_replay(obj, gripper, EVENTS, 0.0).reason
+
+
+def test_a_replay_cut_at_its_first_failing_frame_is_judged_alike() -> None:
+    def first_failure(obj: np.ndarray, gripper: np.ndarray, config: ValidationConfig | None = None) -> int | None:
+        hits = [t for t in range(len(obj)) if fails_at(t, obj[t], gripper[t], EVENTS, 0.0, config)]
+        return hits[0] if hits else None
+
+    obj, gripper = carried()
+    assert first_failure(obj, gripper) is None  # an accepted replay never fails a frame
+    pushed, still = obj.copy(), np.tile([0.0, 0.0, 0.02], (20, 1))
+    pushed[:, 2] = 0.015
+    assert first_failure(pushed, still) is None  # "not lifted" is decided at the window's end only
+    dropped = obj.copy()
+    dropped[8:, 2] = 0.015
+    full = validate_replay(dropped, gripper, EVENTS, 0.0)
+    t = first_failure(dropped, gripper)
+    assert t is not None and f"at frame {t} " in full.reason
+    cut = validate_replay(dropped[: t + 1], gripper[: t + 1], EVENTS, 0.0)
+    assert not cut.accepted and f"left the gripper at frame {t} " in cut.reason and len(cut.distance_m) == t + 1
+    assert validation_window(EVENTS) == slice(6, 14) and validation_window(GraspEvents(None, None, [])) is None
+    # outside the window nothing fails but non-finite physics: a released object may fall anywhere
+    assert not fails_at(18, np.array([0.0, 0.0, -1.0]), np.zeros(3), EVENTS, 0.0)
+    assert fails_at(18, np.array([np.nan, 0.0, 0.0]), np.zeros(3), EVENTS, 0.0)
+    assert fails_at(10, np.array([0.0, 0.0, -0.05]), np.array([0.0, 0.0, -0.05]), EVENTS, 0.0)  # sank

@@ -39,7 +39,7 @@ from rebot_lerobot.replay.controller import (
 )
 from rebot_lerobot.replay.events import GraspEvents, detect_grasp_events
 from rebot_lerobot.replay.table import table_height_from_gripper
-from rebot_lerobot.replay.validate import ReplayValidation, ValidationConfig, validate_replay
+from rebot_lerobot.replay.validate import ReplayValidation, ValidationConfig, fails_at, validate_replay
 from rebot_lerobot.twin.camera import camera_preset
 from rebot_lerobot.twin.scene import CONTAINER_BODY, OBJECT_BODY, PlacedObject, Scene, SceneConfig
 
@@ -420,12 +420,19 @@ class ReplayEnv(gym.Env):
 
     # -- replay of the recording -----------------------------------------------------------------
 
-    def replay(self, seed: int | None = 0, frame_callback: Any = None) -> ReplayResult:
+    def replay(
+        self, seed: int | None = 0, frame_callback: Any = None, stop_when_rejected: bool = False
+    ) -> ReplayResult:
         """Replay the recorded actions from ``reset(seed)`` to the end and validate the result.
 
         Args:
             seed: Reset seed.
             frame_callback: Called as ``callback(t, observation)`` for every frame (t = 0 .. T-1).
+            stop_when_rejected: Stop at the first frame that already rejects the replay
+                (:func:`~rebot_lerobot.replay.validate.fails_at`: the object out of the gripper or below the
+                table inside the validation window, or non-finite): the same replays are accepted and rejected,
+                the result's arrays end there, and where two reasons would reject it, the reason is the first
+                to happen (a full replay names a sinking object before one that left the gripper earlier).
 
         Returns:
             Tracking errors against the recording, per-frame positions and the validation.
@@ -445,17 +452,20 @@ class ReplayEnv(gym.Env):
                 frame_callback(len(centers) - 1, observation)
 
         record(obs)
+        check = stop_when_rejected and self.object is not None
         for t in range(T - 1):
             obs, *_ = self.step(self.episode.action[t].astype(np.float64))
             record(obs)
-        position_error = rotation_error = np.zeros(T)
+            if check and fails_at(t + 1, centers[-1], tcps[-1], self.plan.events, self.plan.table_height_m,
+                                  self.validation_config):  # fmt: skip
+                break
+        played = len(centers)
+        position_error = rotation_error = np.zeros(played)
         if self.episode.ee_pose is not None:
-            position_error = np.linalg.norm(np.array(ee_positions) - self.episode.ee_pose[:, :3], axis=1)
+            recorded = self.episode.ee_pose[:played]
+            position_error = np.linalg.norm(np.array(ee_positions) - recorded[:, :3], axis=1)
             rotation_error = np.array(
-                [
-                    rotation_error_rad(r, rpy_to_matrix(p[3:6]))
-                    for r, p in zip(ee_rotations, self.episode.ee_pose, strict=True)
-                ]
+                [rotation_error_rad(r, rpy_to_matrix(p[3:6])) for r, p in zip(ee_rotations, recorded, strict=True)]
             )
         validation = (
             validate_replay(

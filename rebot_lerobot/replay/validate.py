@@ -73,6 +73,46 @@ class ReplayValidation:
         }
 
 
+def validation_window(events: GraspEvents, config: ValidationConfig | None = None) -> slice | None:
+    """The frames :func:`validate_replay` checks, ``[t_grasp + settle, t_release - slack)``; None without a grasp."""
+    config = config or ValidationConfig()
+    if events.t_grasp is None or events.t_release is None:
+        return None
+    stop = max(events.t_grasp + 1, events.t_release - config.release_slack_frames)
+    return slice(min(events.t_grasp + config.settle_frames, stop - 1), stop)
+
+
+def fails_at(
+    t: int,
+    object_center_m: np.ndarray,
+    grasp_center_m: np.ndarray,
+    events: GraspEvents,
+    table_height_m: float,
+    config: ValidationConfig | None = None,
+) -> bool:
+    """Whether frame ``t`` alone already rejects the replay, whatever the frames after it do: the physics
+    diverged, or ``t`` lies in the validation window with the object sunk below the table or out of the
+    gripper (:func:`validate_replay` rejects any window with such a frame).
+
+    Args:
+        t: Frame index.
+        object_center_m: ``(3,)`` the object's centre at ``t``, metres.
+        grasp_center_m: ``(3,)`` the gripper's grasp centre at ``t``.
+        events: Grasp events of the source episode.
+        table_height_m: Table top height.
+        config: Thresholds.
+    """
+    config = config or ValidationConfig()
+    if not np.isfinite(object_center_m).all():
+        return True
+    window = validation_window(events, config)
+    if window is None or not window.start <= t < window.stop:
+        return False
+    if object_center_m[2] < table_height_m - config.sink_tolerance_m:
+        return True
+    return float(np.linalg.norm(object_center_m - grasp_center_m)) > config.distance_threshold_m
+
+
 def validate_replay(
     object_center_m: np.ndarray,
     grasp_center_m: np.ndarray,
@@ -104,13 +144,14 @@ def validate_replay(
             accepted, reason, distance, lift, max_distance, max_lift, events.t_grasp, events.t_release
         )
 
-    if events.t_grasp is None or events.t_release is None:
+    window = validation_window(events, config)
+    if window is None:
         return result(False, events.reason or "no grasp")
     if not np.isfinite(object_center_m).all():
         return result(False, "physics diverged (non-finite object position)")
-    stop = max(events.t_grasp + 1, events.t_release - config.release_slack_frames)
-    start = min(events.t_grasp + config.settle_frames, stop - 1)
-    window = slice(start, stop)
+    start = window.start
+    if start >= len(distance):  # a replay stopped early never reaches a window it failed before (fails_at)
+        return result(False, "stopped before the grasp window")
     max_distance = float(distance[window].max())
     max_lift = float(lift[window].max())
     # Only inside the window: once released, an object may rightly fall below the table's height

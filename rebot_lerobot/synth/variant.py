@@ -139,7 +139,8 @@ def synthesize_variant(
         object_centers.append(center if center is not None else np.full(3, np.nan))
 
     with stage("variant replay"):
-        result = env.replay(seed=variant.seed, frame_callback=keep)
+        # A rejected replay stops at its first failing frame: nothing after it is rendered or validated.
+        result = env.replay(seed=variant.seed, frame_callback=keep, stop_when_rejected=True)
     obj, container = env.object, env.container
     table_z = env.plan.table_height_m
     validation = result.validation
