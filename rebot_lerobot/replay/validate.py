@@ -150,8 +150,6 @@ def validate_replay(
     if not np.isfinite(object_center_m).all():
         return result(False, "physics diverged (non-finite object position)")
     start = window.start
-    if start >= len(distance):  # a replay stopped early never reaches a window it failed before (fails_at)
-        return result(False, "stopped before the grasp window")
     max_distance = float(distance[window].max())
     max_lift = float(lift[window].max())
     # Only inside the window: once released, an object may rightly fall below the table's height
