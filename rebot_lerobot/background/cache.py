@@ -265,7 +265,7 @@ class BackgroundStage:
         with stage("inpainting"):
             result = self.inpainter.inpaint(video, masks)
         meta = {
-            **base.meta,
+            **{name: value for name, value in base.meta.items() if name != "key"},  # the write adds this entry's
             "params_hash": key.params_hash,
             "also_removed": tag,
             "also_removed_fraction_mean": float((masks & ~base.masks).mean()),
