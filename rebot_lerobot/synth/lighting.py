@@ -215,9 +215,10 @@ def real_shadows(
     Returns:
         Camera -> its shadow, for the cameras with a shade (none when the light has no position).
     """
-    shaded = {name: c for name, c in cameras.items() if light.shade(name) is not None}
-    if light.position_m is None or not shaded:
+    shades = {name: shade for name in cameras if (shade := light.shade(name)) is not None}
+    if not shades:  # also no position: then no camera has a shade
         return {}
+    shaded = {name: cameras[name] for name in shades}
     env = ReplayEnv(episode, object=None, cameras=shaded, tracking=tracking, obs_mode="state", plan=plan,
                     max_visual_faces=max_visual_faces)  # fmt: skip
     caster, view = light_caster(env.scene, shaded, plan.table_height_m, light)
@@ -225,9 +226,7 @@ def real_shadows(
 
     def keep(t: int, observation: dict) -> None:
         mask = caster.light_mask(view)
-        for name in shaded:
-            shade = light.shade(name)
-            assert shade is not None
+        for name, shade in shades.items():
             coverage, origin = caster.cast_box(view, name, mask=mask)
             cast[name].append(CastShadow(coverage, origin, shade.strength, shade.softness_px))
 
@@ -245,7 +244,7 @@ def real_shadows(
             h, w = shadow.coverage.shape
             masks[t, y0 : y0 + h, x0 : x0 + w] = shadow.coverage > 0.02
         shading = [shadow.shading_box((H, W)) for shadow in cast[name]]
-        radius = round(2.5 * cast[name][0].softness_px + SHADOW_MARGIN_FRACTION * np.hypot(W, H)) if cast[name] else 0
+        radius = round(2.5 * shades[name].softness_px + SHADOW_MARGIN_FRACTION * np.hypot(W, H))
         # video frame t shows state t + offset (nearest state for the shading; both neighbours for the mask)
         shift = float(calibration.extra.get("time_offset_frames", 0.0) or 0.0)
         index = np.clip(np.arange(num_frames[name]), 0, len(masks) - 1)  # a video a frame longer or shorter

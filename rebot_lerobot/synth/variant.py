@@ -139,7 +139,7 @@ def synthesize_variant(
         object_centers.append(center if center is not None else np.full(3, np.nan))
 
     with stage("variant replay"):
-        # A rejected replay stops at its first failing frame: nothing after it is rendered or validated.
+        # A rejected replay stops at its first failing frame: the physics after it would change nothing.
         result = env.replay(seed=variant.seed, frame_callback=keep, stop_when_rejected=True)
     obj, container = env.object, env.container
     table_z = env.plan.table_height_m
