@@ -28,7 +28,9 @@ where the variant put it (the pipeline's own seeded +-5 mm / +-15 degree jitter)
 * light: the angle between the light push fitted (``synth.lighting``) and the true key light, seen from
   the workspace centre (degrees; NaN where no light was fitted), and the fraction of the darkening it explains;
 * replay: the object's pose in the gripper (``tcp`` frame) over the carry (grasp to release), pipeline
-  replay vs ground truth: position (mm) and rotation (degrees), median over the frames.
+  replay vs ground truth: position (mm) and rotation (degrees), median over the frames; ``table``: how far
+  the table the variant's objects stood on (``calibrate.table`` from the video, else the fingertip rule) is
+  from the lab's (mm).
 
 Last line: one JSON object with the medians over episode cameras and the per-episode rows.
 
@@ -68,7 +70,7 @@ from rebot_lerobot.labscene import (
     write_lab_dataset,
 )
 from rebot_lerobot.replay.controller import rotation_error_rad
-from rebot_lerobot.replay.env import ReplayEnv, plan_replay
+from rebot_lerobot.replay.env import ReplayEnv, ReplayPlan, plan_replay
 from rebot_lerobot.sinks.lerobot import read_provenance
 from rebot_lerobot.sources.lerobot import LeRobotSource
 from rebot_lerobot.synth.lighting import recorded_shadow_tag
@@ -90,6 +92,8 @@ NEW_OBJECTS = {"widowx": "green_cube,cylinder:0.018x0.05:yellow", "panda": "cube
 TARGETS = {"whole_psnr_db": 30.0, "whole_ssim": 0.9, "region_psnr_db": 24.0, "background_psnr_db": 32.0,
            "camera_position_error_cm": 1.0, "camera_rotation_error_deg": 1.0}  # fmt: skip
 """The issue's targets (>= for image figures, <= for camera errors)."""
+LAB_TABLE_TOP_M = 0.0
+"""Where the lab scene's table top is (``labscene``: the robot base's height)."""
 
 
 def synthesize(
@@ -130,10 +134,10 @@ def synthesize(
     run_command(push, synth.parent / "push_log.txt")
 
 
-def pipeline_object_in_tcp(episode: object, obj: str, seed: int) -> np.ndarray:
+def pipeline_object_in_tcp(episode: object, obj: str, seed: int, plan: ReplayPlan) -> np.ndarray:
     """``(T, 4, 4)`` the object in the gripper in a variant's replay, built as ``synth.variant`` builds it."""
     env = ReplayEnv(episode, object=obj, tracking="state", obs_mode="state", randomize_object=True,
-                    plan=plan_replay(episode))  # type: ignore[arg-type]  # fmt: skip
+                    plan=plan)  # type: ignore[arg-type]  # fmt: skip
     poses: list[np.ndarray] = []
     env.replay(seed=seed, frame_callback=lambda t, obs: poses.append(object_in_tcp(env.scene)))
     env.close()
@@ -148,7 +152,9 @@ def score_episode(
     extra = record["source_extra"]
     obj, seed = str(extra["object"]), int(extra["seed"])
     gt = render_lab_episode(layout, lab_episode(layout, truth_index), obj, jitter_seed=seed)
-    replayed = pipeline_object_in_tcp(real_episode, obj, seed)
+    # the replay plan the variant had: its table from the video where push found one (calibrate.table)
+    plan = plan_replay(real_episode, extra.get("table_height_m"))  # type: ignore[arg-type]
+    replayed = pipeline_object_in_tcp(real_episode, obj, seed, plan)
     carry = slice(gt.t_grasp, gt.t_release)
     relative = [np.linalg.inv(a) @ b for a, b in zip(gt.object_in_tcp[carry], replayed[carry], strict=True)]
     carry_mm = float(np.median([np.linalg.norm(r[:3, 3]) for r in relative]) * 1000)
@@ -157,7 +163,7 @@ def score_episode(
     true_backgrounds = {c: np.broadcast_to(b, gt.frames[c].shape).copy() for c, b in gt.background.items()}
     light = LightEstimate.from_json(extra["light"]) if extra.get("light") else None
     oracle, _, _ = synthesize_variant(oracle_episode, Variant(0, obj, None, seed), layout.cameras, true_backgrounds,
-                                      true_backgrounds, CompositeOptions(), light=light)  # fmt: skip
+                                      true_backgrounds, CompositeOptions(), plan=plan, light=light)  # fmt: skip
     light_error_deg = float("nan")
     if light is not None and light.position_m is not None:
         found_direction = np.subtract(light.position_m, light.target_m)
@@ -200,6 +206,7 @@ def score_episode(
             "no_cast_shadow_psnr_db": psnr(true_bg[: len(truth_frames)], truth_frames, ~region),
             "light_error_deg": light_error_deg,
             "light_explained": light.explained if light is not None else float("nan"),
+            "table_error_mm": abs(plan.table_height_m - LAB_TABLE_TOP_M) * 1000,
         })  # fmt: skip
     return rows, gt.frames
 
@@ -228,10 +235,10 @@ KEYS = ("whole_psnr_db", "whole_ssim", "region_psnr_db", "region_ssim", "bg_psnr
         "camera_position_error_cm", "camera_rotation_error_deg", "focal_error_pct", "time_offset_frames",
         "silhouette_iou", "carry_position_error_mm", "carry_rotation_error_deg", "oracle_whole_psnr_db",
         "oracle_region_psnr_db", "oracle_bg_psnr_db", "no_cast_shadow_psnr_db", "light_error_deg",
-        "light_explained")  # fmt: skip
+        "light_explained", "table_error_mm")  # fmt: skip
 SHORT = ("whole dB", "SSIM", "region dB", "reg SSIM", "bg dB", "bg SSIM", "inpaint dB", "removed dB",
          "real-bg dB", "cam cm", "cam deg", "focal %", "dt fr", "IoU", "carry mm", "carry deg", "orc whole",
-         "orc region", "orc bg", "noshadow", "light deg", "light expl")  # fmt: skip
+         "orc region", "orc bg", "noshadow", "light deg", "light expl", "table mm")  # fmt: skip
 
 
 def print_table(rows: list[dict]) -> None:

@@ -44,7 +44,7 @@ from rebot_lerobot.pipeline import RunSummary, run
 from rebot_lerobot.timing import STAGES
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
-PER_SOURCE_STAGES = ("decode", "registration", "twin render", "segmentation", "inpainting", "light fit")
+PER_SOURCE_STAGES = ("decode", "registration", "twin render", "segmentation", "inpainting", "table fit", "light fit")
 PER_VARIANT_STAGES = ("variant replay", "variant render", "composite", "encode + write")
 
 

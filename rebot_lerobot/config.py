@@ -18,6 +18,7 @@ MODES = ("new", "overwrite", "resume")
 TRACKING = ("state", "action")
 BACKGROUNDS = ("inpaint", "none")
 LIGHTS = ("fit", "none")
+TABLES = ("video", "gripper")
 PRESETS = ("bridge", "droid")
 
 
@@ -114,6 +115,11 @@ class SynthConfig:
         "and draw the sim robot's and object's shadow from it where the light explains the darkening "
         "(fit, default), or none (contact shadows only)", choices=LIGHTS,
     )  # fmt: skip
+    table: str = option(
+        "video", help="table height: from the video where it shows the real object resting and carried (its "
+        "lowest point triangulated with the twin's motion; needs the inpainted background), else just below "
+        "the fingertips at the grasp (video, default), or always the fingertip rule (gripper)", choices=TABLES,
+    )  # fmt: skip
     appearance_match: bool = option(False, help="match the sim layer's colours to the real robot's")
     layer_mesh_faces: int = option(
         2000, help="draw the composited robot with its visual meshes simplified to at most this many faces "
@@ -144,7 +150,7 @@ class SynthConfig:
             raise PipelineError(f"max_retries must be >= 0, got {self.max_retries}")
         for name, value, allowed in (("mode", self.mode, MODES), ("tracking", self.tracking, TRACKING),
                                      ("background", self.background, BACKGROUNDS),
-                                     ("light", self.light, LIGHTS)):  # fmt: skip
+                                     ("light", self.light, LIGHTS), ("table", self.table, TABLES)):  # fmt: skip
             if value not in allowed:
                 raise PipelineError(f"{name} must be one of {allowed}, got {value!r}")
         if self.scenes not in ("auto", "none"):

@@ -12,7 +12,9 @@ so runs shard by episode across processes or a cluster), :func:`process_episode`
 2. plans the twin (tracking, grasp, table, placement) and renders the robot-only twin once
    (``replay.twin_render``), which guides segmentation;
 3. computes the real background once per camera (``background.episode``; cached on disk, shared by
-   every variant), and fits the scene's key light to the real robot's shadow (``synth.lighting``; cached);
+   every variant), measures the table's height from the real object seen resting and carried where the
+   video shows it (``calibrate.table``; cached; else the plan's fingertip rule stays), and fits the scene's
+   key light to the real robot's shadow (``synth.lighting``; cached);
 4. for each of K variants (object, container, seed): replay -> validate -> composite every camera
    from the same sim state -> rewrite the instruction (``synth.variant``) -> write the episode
    (``sinks.lerobot``; real actions and state).
@@ -30,6 +32,7 @@ nothing is merged then, and ``--resume`` redoes only what is missing.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from collections import Counter
@@ -49,6 +52,7 @@ from rebot_lerobot.calibrate.cameras import (
     unverified_cameras,
 )
 from rebot_lerobot.calibrate.scenes import ScenePlan, plan_scenes
+from rebot_lerobot.calibrate.table import episode_table
 from rebot_lerobot.camera import CameraCalibration, CameraError
 from rebot_lerobot.config import PipelineError, SynthConfig
 from rebot_lerobot.episode import Episode
@@ -132,13 +136,20 @@ def process_episode(
         extra = {}
         if config.keep_uncomposited:
             extra = {name: np.stack(list(f)) for name, f in episode.cameras.items() if name not in cameras}
-    light = None
+    light, table_note = None, None
     if config.background == "inpaint":
         # The robot-only twin guides segmentation only: with every background cached it is not rendered.
         removed = compute_backgrounds(
             episode, real, cameras, lambda: render_robot_twin(episode, cameras, config.tracking, plan),
             config.cache_root / "backgrounds",
         )  # fmt: skip
+        if config.table == "video":  # the real object is seen against a clean background
+            table = episode_table(episode, real, {n: b.background for n, b in removed.items()}, cameras, plan,
+                                  config.cache_root / "tables")  # fmt: skip
+            table_note = table.to_json()
+            if table.table_height_m is not None:
+                note = f"table height {table.table_height_m:.4f} m from the object seen resting and carried"
+                plan = dataclasses.replace(plan, table_height_m=table.table_height_m, notes=[*plan.notes, note])
         if config.light == "fit":  # a shadow is seen against a clean background
             faces = config.layer_mesh_faces or None
             light = episode_light(episode, real, {n: b.background for n, b in removed.items()}, cameras, plan,
@@ -155,7 +166,7 @@ def process_episode(
     else:
         backgrounds = real
     outcome.report = {"episode_id": episode.episode_id, "instruction": episode.instruction, "variants": [],
-                      "light": light.to_json() if light is not None else None}  # fmt: skip
+                      "light": light.to_json() if light is not None else None, "table": table_note}  # fmt: skip
     # The encoder (C, without the GIL) writes one accepted variant while the next one replays and renders:
     # one write in flight at most, so memory holds two variants' frames and a failed write stops the episode
     # at the next variant. All the variants go into one shard (one merge load for the K of them), committed

@@ -14,7 +14,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 
 STAGES = (
-    "decode", "registration", "twin render", "segmentation", "inpainting", "light fit", "variant replay",
+    "decode", "registration", "twin render", "segmentation", "inpainting", "table fit", "light fit", "variant replay",
     "variant render", "composite", "encode + write",
 )  # fmt: skip
 """The stages of a run in pipeline order, as benchmarks report them."""

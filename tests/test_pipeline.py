@@ -61,6 +61,9 @@ def test_end_to_end_with_report(sample: Path, tmp_path: Path) -> None:
     assert [p["source_extra"]["object"] for p in provenance] == ["green_cube", "green_cube"]
     assert all(p["source_extra"]["validation"]["accepted"] for p in provenance)
     assert all("position_m" in p["source_extra"]["light"] for p in provenance)  # the fitted light, or why none
+    # the table the objects stood on (from the video where it shows the object, else the fingertip rule)
+    assert all(-0.05 < p["source_extra"]["table_height_m"] < 0.05 for p in provenance)
+    assert all("table_height_m" in o.report["table"] for o in summary.outcomes)
     html = (tmp_path / "report" / "index.html").read_text()
     assert "green_cube" in html and "box:0.3x0.3x0.3" in html
     assert any((tmp_path / "report" / "assets").glob("*_strip.png"))
@@ -69,18 +72,18 @@ def test_end_to_end_with_report(sample: Path, tmp_path: Path) -> None:
     # sample episodes carry their cameras).
     stages = summary.stage_seconds
     assert "registration" not in stages
-    for name in ("decode", "twin render", "segmentation", "inpainting", "light fit", "variant replay",
+    for name in ("decode", "twin render", "segmentation", "inpainting", "table fit", "light fit", "variant replay",
                  "variant render", "composite", "encode + write"):  # fmt: skip
         assert stages[name] > 0, name
     assert sum(o.stage_seconds.get("variant replay", 0) for o in summary.outcomes) == pytest.approx(
         stages["variant replay"]
     )
-    # Again with the first run's cache: backgrounds and lights are read, so the twin that guides their
-    # segmentation is not rendered, no light is fitted, and the frames are the same.
+    # Again with the first run's cache: backgrounds, tables and lights are read, so the twin that guides their
+    # segmentation is not rendered, no table or light is fitted, and the frames are the same.
     again = run(config(sample, tmp_path / "again", objects=["green_cube", "box:0.3x0.3x0.3"], per_episode=2,
                        background_cache=str(out) + ".rebot-cache"), progress=False)  # fmt: skip
     assert again.synthesized == 2
-    assert not {"twin render", "segmentation", "inpainting", "light fit"} & {
+    assert not {"twin render", "segmentation", "inpainting", "table fit", "light fit"} & {
         k for k, v in again.stage_seconds.items() if v > 0
     }
     for index in range(2):

@@ -161,6 +161,7 @@ def synthesize_variant(
         "instruction": rewrite.to_json(),
         "cameras": {name: c.to_json() for name, c in cameras.items()},
         "light": light.to_json() if light is not None else None,
+        "table_height_m": float(env.plan.table_height_m),
     }
     if validation is None or not validation.accepted:
         env.close()

@@ -1,0 +1,458 @@
+"""Table height from the real object: its lowest point at rest and carried, triangulated with the twin's motion.
+
+Without depth, :func:`rebot_lerobot.replay.table.table_height_from_gripper` puts the table just below the
+fingertips at the grasp; how far above the table a gripper closes is the operator's choice (the lab
+WidowX's scripted grasps close 8 mm above it, the Panda's 20 mm), and the new object floats or rides high
+in the gripper by the difference. The video says more wherever the real object is seen:
+
+* resting before the grasp, the lowest point of its silhouette is a point of its base, on the table;
+* carried, it moves rigidly with the tcp, whose pose at every video frame the registered twin gives.
+
+So one point fixed in the tcp frame (at rest: in the tcp's grasp pose) is fitted to the lowest silhouette
+point of every such frame of every camera (3 unknowns, Gauss-Newton with Huber weights). The camera is
+still and the object moves: its motion is the baseline that fixes the point's depth, and the table is the
+point's height at the grasp. For a round or boxy base seen from above, the lowest image point slides
+along the base's rim as the view turns, at the rim's height: the slide costs residual, not height.
+
+The silhouette is what differs from the clean background (the background stage's) near the tcp, away
+from the twin robot and not shadow-like (every channel darker by one ratio). A frame counts only where
+the robot does not touch the silhouette's lowest pixel from below (a base hidden behind a finger says
+nothing). The estimate is used only when the fit explains its points and its height is certain to a few
+millimetres, below the fingertips; otherwise :attr:`TableEstimate.table_height_m` is None with the reason,
+and the fingertip rule stays.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import mujoco
+import numpy as np
+
+from rebot_lerobot.calibrate.evidence import interpolate_rows
+from rebot_lerobot.calibrate.silhouette import render_robot_masks
+from rebot_lerobot.camera import CameraCalibration
+from rebot_lerobot.episode import Episode
+from rebot_lerobot.paths import episode_folder, write_json_atomic
+from rebot_lerobot.replay.env import ReplayPlan
+from rebot_lerobot.replay.table import fingertip_bottom_z
+from rebot_lerobot.timing import stage
+from rebot_lerobot.twin.scene import Scene, SceneConfig
+
+logger = logging.getLogger(__name__)
+
+CACHE_VERSION = 1
+"""Bumped when results change in ways the inputs and options do not capture."""
+
+
+@dataclass(frozen=True)
+class TableFitConfig:
+    """Options of :func:`fit_table_height`.
+
+    Attributes:
+        difference_levels: A pixel differs from the background by more than this (max over RGB, 0-255).
+        shadow_ratio_spread: A darker pixel whose channel ratios to the background lie within this of
+            each other is shadow, not object.
+        robot_margin_fraction: The twin robot mask is dilated by this fraction of the image diagonal
+            (registration error) before it is left out.
+        search_radius_m: The object is looked for within this distance of the tcp (metres, projected at
+            the tcp's depth).
+        min_component_px: Smallest silhouette counted, pixels.
+        skip_after_grasp: Frames after the grasp left out (the fingers settle, the object may not move
+            with the tcp yet).
+        min_rest_frames: Rest frames (object on the table) needed.
+        min_carry_frames: Carry frames needed.
+        huber_fraction: Residuals above this fraction of the diagonal are down-weighted.
+        max_residual_fraction: The fit's median residual must be below this fraction of the diagonal...
+        min_residual_px: ...or below this many pixels (the lowest row is a whole pixel: small frames).
+        max_sigma_m: The height's standard error must be below this (metres).
+        max_above_fingertips_m: The table may lie at most this far above the lowest fingertip point at
+            the grasp (the point is then not the object's base).
+        max_below_fingertips_m: Nor further below it than this.
+    """
+
+    difference_levels: int = 30
+    shadow_ratio_spread: float = 0.12
+    robot_margin_fraction: float = 0.005
+    search_radius_m: float = 0.10
+    min_component_px: int = 12
+    skip_after_grasp: int = 1
+    min_rest_frames: int = 2
+    min_carry_frames: int = 4
+    huber_fraction: float = 0.002
+    max_residual_fraction: float = 0.002
+    min_residual_px: float = 0.6
+    max_sigma_m: float = 0.002
+    max_above_fingertips_m: float = 0.002
+    max_below_fingertips_m: float = 0.15
+
+    def __post_init__(self) -> None:
+        if not 0 < self.difference_levels < 255:
+            raise ValueError(f"difference_levels must be in (0, 255), got {self.difference_levels}")
+        if self.search_radius_m <= 0 or self.max_sigma_m <= 0 or self.huber_fraction <= 0:
+            raise ValueError("search_radius_m, max_sigma_m and huber_fraction must be > 0")
+        if self.min_rest_frames < 1 or self.min_carry_frames < 1:
+            raise ValueError("min_rest_frames and min_carry_frames must be >= 1")
+
+
+@dataclass(frozen=True)
+class ObjectView:
+    """One camera's evidence of the object, at its video frames.
+
+    Attributes:
+        calibration: The registered camera.
+        frames: ``(F, H, W, 3)`` uint8 real frames.
+        backgrounds: ``(F, H, W, 3)`` uint8 clean backgrounds of those frames.
+        robot_masks: ``(F, H, W)`` bool twin robot at those frames.
+        tcp_poses: ``(F, 4, 4)`` the pose (world) the object is rigid with in each frame: the tcp's grasp
+            pose at rest, the tcp's pose while carried.
+        rest: ``(F,)`` bool frames where the object rests on the table.
+        carry: ``(F,)`` bool frames where it is carried.
+    """
+
+    calibration: CameraCalibration
+    frames: np.ndarray
+    backgrounds: np.ndarray
+    robot_masks: np.ndarray
+    tcp_poses: np.ndarray
+    rest: np.ndarray
+    carry: np.ndarray
+
+    def __post_init__(self) -> None:
+        n, h, w = len(self.frames), self.calibration.height, self.calibration.width
+        if self.frames.shape[1:] != (h, w, 3) or self.backgrounds.shape != self.frames.shape:
+            raise ValueError(f"frames {self.frames.shape} and backgrounds {self.backgrounds.shape} must be "
+                             f"(F, {h}, {w}, 3) alike")  # fmt: skip
+        if self.robot_masks.shape != (n, h, w) or self.tcp_poses.shape != (n, 4, 4):
+            raise ValueError(f"robot_masks {self.robot_masks.shape} / tcp_poses {self.tcp_poses.shape} do not "
+                             f"match {n} frames of {w}x{h}")  # fmt: skip
+        if self.rest.shape != (n,) or self.carry.shape != (n,) or (self.rest & self.carry).any():
+            raise ValueError("rest and carry must be (F,) bool and disjoint")
+
+
+@dataclass(frozen=True)
+class TableEstimate:
+    """A table height from the video, or why there is none.
+
+    Attributes:
+        table_height_m: Table top height (world, metres), or None.
+        sigma_m: Its standard error (metres; NaN without a fit).
+        residual_px: Median residual of the fit, pixels (NaN without a fit).
+        rest_points: Rest frames used, over all cameras.
+        carry_points: Carry frames used.
+        fingertip_z_m: Lowest fingertip point at the grasp (metres).
+        reason: Why there is no height (None when there is).
+    """
+
+    table_height_m: float | None
+    sigma_m: float
+    residual_px: float
+    rest_points: int
+    carry_points: int
+    fingertip_z_m: float
+    reason: str | None
+
+    def to_json(self) -> dict[str, object]:
+        def rounded(value: float | None, digits: int) -> float | None:
+            return None if value is None or not np.isfinite(value) else round(float(value), digits)
+
+        return {"table_height_m": self.table_height_m,  # full precision: a cached run places objects alike
+                "sigma_m": rounded(self.sigma_m, 5),
+                "residual_px": rounded(self.residual_px, 3), "rest_points": self.rest_points,
+                "carry_points": self.carry_points, "fingertip_z_m": rounded(self.fingertip_z_m, 5),
+                "reason": self.reason}  # fmt: skip
+
+    @classmethod
+    def from_json(cls, data: dict) -> TableEstimate:
+        def number(value: object) -> float:
+            return float("nan") if value is None else float(value)  # type: ignore[arg-type]
+
+        height = data.get("table_height_m")
+        return cls(None if height is None else float(height), number(data.get("sigma_m")),
+                   number(data.get("residual_px")), int(data["rest_points"]), int(data["carry_points"]),
+                   number(data.get("fingertip_z_m")), data.get("reason"))  # fmt: skip
+
+
+def lowest_object_point(
+    frame: np.ndarray,
+    background: np.ndarray,
+    robot_mask: np.ndarray,
+    anchor_uv: np.ndarray,
+    radius_px: float,
+    config: TableFitConfig,
+) -> tuple[float, float] | None:
+    """The lowest point ``(u, v)`` (pixels) of the object's silhouette near ``anchor_uv``, or None.
+
+    Args:
+        frame: ``(H, W, 3)`` uint8 real frame.
+        background: ``(H, W, 3)`` uint8 its clean background.
+        robot_mask: ``(H, W)`` bool twin robot.
+        anchor_uv: Where the object is (the tcp's projection), pixels.
+        radius_px: How far from it the object may reach, pixels.
+        config: Thresholds.
+
+    Returns:
+        The centre of the silhouette's lowest row (``v`` at the pixel's lower edge), or None where there
+        is no silhouette near the anchor or the robot hides its lowest pixel.
+    """
+    H, W = robot_mask.shape
+    real, clean = frame.astype(np.int16), background.astype(np.int16)
+    differs = np.abs(real - clean).max(axis=-1) > config.difference_levels
+    ratio = (real + 1.0) / (clean + 1.0)
+    shadow = (ratio.max(axis=-1) < 1.0 - 0.03) & (np.ptp(ratio, axis=-1) < config.shadow_ratio_spread)
+    margin = max(1, round(config.robot_margin_fraction * np.hypot(W, H)))
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * margin + 1, 2 * margin + 1))
+    robot = cv2.dilate(robot_mask.astype(np.uint8), kernel) > 0
+    rows, cols = np.ogrid[0:H, 0:W]
+    near = (cols - anchor_uv[0]) ** 2 + (rows - anchor_uv[1]) ** 2 < radius_px**2
+    candidate = (differs & ~shadow & ~robot & near).astype(np.uint8)
+    candidate = cv2.morphologyEx(candidate, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))  # speckle out
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(candidate, connectivity=8)
+    best, best_distance = None, np.inf
+    for label in range(1, count):
+        if stats[label, cv2.CC_STAT_AREA] < config.min_component_px:
+            continue
+        ys, xs = np.nonzero(labels == label)
+        distance = float(np.min(np.hypot(xs - anchor_uv[0], ys - anchor_uv[1])))
+        if distance < best_distance:
+            best, best_distance = (xs, ys), distance
+    if best is None:
+        return None
+    xs, ys = best
+    v_low = int(ys.max())
+    if v_low >= H - 2:  # cut by the frame's edge: the base may lie below it
+        return None
+    u = float(xs[ys >= v_low - 1].mean())
+    below = robot[v_low + 1 : min(H, v_low + 1 + 2 * margin), max(0, round(u) - margin) : round(u) + margin + 1]
+    if below.any():  # the robot (a finger) lies just below: the base may be behind it
+        return None
+    return u, v_low + 0.5
+
+
+def fit_table_height(
+    views: dict[str, ObjectView], grasp_pose: np.ndarray, fingertip_z_m: float, config: TableFitConfig | None = None
+) -> TableEstimate:
+    """The table's height from the object's lowest point in every camera (see the module docstring).
+
+    Args:
+        views: Camera -> its evidence.
+        grasp_pose: ``(4, 4)`` the tcp's pose (world) at the grasp.
+        fingertip_z_m: Lowest fingertip point at the grasp, metres.
+        config: Thresholds.
+    """
+    config = config or TableFitConfig()
+    points: list[_Point] = []
+    for camera, view in views.items():
+        calibration = view.calibration
+        for f in np.flatnonzero(view.rest | view.carry):
+            pose = view.tcp_poses[f]
+            depth = (np.linalg.inv(calibration.T_world_from_camera) @ np.append(pose[:3, 3], 1.0))[2]
+            if depth <= 0.05:
+                continue  # the tcp is behind or at the camera
+            anchor = calibration.project(pose[None, :3, 3])[0]
+            radius = calibration.K[0, 0] * config.search_radius_m / depth
+            found = lowest_object_point(view.frames[f], view.backgrounds[f], view.robot_masks[f], anchor, radius,
+                                        config)  # fmt: skip
+            if found is not None:
+                points.append(_Point(camera, calibration, pose, np.array(found), bool(view.rest[f])))
+    rest = sum(p.rest for p in points)
+    carry = len(points) - rest
+
+    def estimate(height: float | None, sigma: float, residual: float, reason: str | None) -> TableEstimate:
+        return TableEstimate(height, sigma, residual, rest, carry, fingertip_z_m, reason)
+
+    if rest < config.min_rest_frames or carry < config.min_carry_frames:
+        return estimate(None, float("nan"), float("nan"),
+                        f"object seen at rest in {rest} and carried in {carry} frames "
+                        f"(needs {config.min_rest_frames} and {config.min_carry_frames})")  # fmt: skip
+    height, sigma, residual_px = _fit_point(points, grasp_pose, fingertip_z_m, config)
+    diagonal = float(np.median([np.hypot(p.calibration.width, p.calibration.height) for p in points]))
+    limit_px = max(config.max_residual_fraction * diagonal, config.min_residual_px)
+    if residual_px > limit_px:
+        return estimate(None, sigma, residual_px, f"the object's lowest point fits to {residual_px:.1f} px "
+                        f"(> {limit_px:.1f} px): not one point carried rigidly")  # fmt: skip
+    if sigma > config.max_sigma_m:
+        reason = f"height uncertain to {sigma * 1000:.1f} mm (> {config.max_sigma_m * 1000:.1f} mm)"
+        return estimate(None, sigma, residual_px, reason)
+    # Where several cameras see enough, each must find the same height: a camera registered a few cm off
+    # moves the triangulated point with it, with a small residual.
+    own = {}
+    for camera in views:
+        mine = [p for p in points if p.camera == camera]
+        seen_rest = sum(p.rest for p in mine)
+        if seen_rest >= config.min_rest_frames and len(mine) - seen_rest >= config.min_carry_frames:
+            own[camera] = _fit_point(mine, grasp_pose, fingertip_z_m, config)
+    if len(own) > 1:
+        heights = {camera: fit[0] for camera, fit in own.items()}
+        spread = max(heights.values()) - min(heights.values())
+        allowed = max(3.0 * float(np.hypot(*sorted(fit[1] for fit in own.values())[-2:])), config.max_sigma_m)
+        if spread > allowed:
+            found = ", ".join(f"{camera} {h * 1000:.1f} mm" for camera, h in heights.items())
+            reason = f"the cameras disagree ({found}; > {allowed * 1000:.1f} mm apart)"
+            return estimate(None, sigma, residual_px, reason)
+    if height > fingertip_z_m + config.max_above_fingertips_m:
+        return estimate(None, sigma, residual_px, f"{height:.3f} m is above the fingertips at the grasp "
+                        f"({fingertip_z_m:.3f} m): the point seen is not the object's base")  # fmt: skip
+    if height < fingertip_z_m - config.max_below_fingertips_m:
+        return estimate(None, sigma, residual_px, f"{height:.3f} m is more than "
+                        f"{config.max_below_fingertips_m:.2f} m below the fingertips at the grasp")  # fmt: skip
+    return estimate(height, sigma, residual_px, None)
+
+
+@dataclass(frozen=True)
+class _Point:
+    """One frame's lowest object point and the pose it is rigid with."""
+
+    camera: str
+    calibration: CameraCalibration
+    pose: np.ndarray
+    uv: np.ndarray
+    rest: bool
+
+
+def _fit_point(
+    points: list[_Point], grasp_pose: np.ndarray, fingertip_z_m: float, config: TableFitConfig
+) -> tuple[float, float, float]:
+    """``(height m, its standard error m, median residual px)`` of the tcp-frame point that projects to ``points``."""
+    observed = np.concatenate([p.uv for p in points])
+    huber = config.huber_fraction * np.repeat([np.hypot(p.calibration.width, p.calibration.height) for p in points], 2)
+
+    def residuals(point_tcp: np.ndarray) -> np.ndarray:
+        return np.concatenate([p.calibration.project((p.pose[:3, :3] @ point_tcp + p.pose[:3, 3])[None])[0]
+                               for p in points]) - observed  # fmt: skip
+
+    # Start below the tcp, between the fingers; a few Gauss-Newton steps converge (3 unknowns).
+    point = grasp_pose[:3, :3].T @ np.array([0.0, 0.0, fingertip_z_m - grasp_pose[2, 3] - 0.005])
+    jacobian = np.zeros((len(observed), 3))
+    for _ in range(50):
+        r = residuals(point)
+        for k in range(3):
+            step = np.zeros(3)
+            step[k] = 1e-5
+            jacobian[:, k] = (residuals(point + step) - r) / 1e-5
+        weights = np.sqrt(np.minimum(1.0, huber / np.maximum(np.abs(r), 1e-12)))
+        delta = np.linalg.lstsq(jacobian * weights[:, None], -r * weights, rcond=None)[0]
+        point = point + delta
+        if np.abs(delta).max() < 1e-7:
+            break
+    r = residuals(point)
+    residual_px = float(np.median(np.hypot(r[0::2], r[1::2])))
+    # Standard error of the height from the robust residual scale (at least a quarter pixel).
+    sigma_px = max(1.4826 * float(np.median(np.abs(r))), 0.25)
+    covariance = np.linalg.pinv(jacobian.T @ jacobian) * sigma_px**2
+    up = grasp_pose[2, :3]  # d(height) / d(point in the tcp frame)
+    sigma = float(np.sqrt(max(up @ covariance @ up, 0.0)))
+    return float(up @ point + grasp_pose[2, 3]), sigma, residual_px
+
+
+def object_views(
+    episode: Episode,
+    real: dict[str, np.ndarray],
+    backgrounds: dict[str, np.ndarray],
+    cameras: dict[str, CameraCalibration],
+    plan: ReplayPlan,
+    skip_after_grasp: int = 1,
+) -> tuple[dict[str, ObjectView], np.ndarray, float]:
+    """Each camera's :class:`ObjectView` of an episode with a grasp, the tcp's grasp pose and the fingertip bound.
+
+    Video frame ``f`` of a camera shows state time ``f + time_offset_frames`` (registration): the twin is
+    posed there (joints interpolated, kinematics only) for the tcp pose and the robot mask.
+    """
+    t_grasp, t_release = plan.events.t_grasp, plan.events.t_release
+    if t_grasp is None:
+        raise ValueError(f"{episode.episode_id}: no grasp, so no object to see")
+    qpos = plan.tracked.qpos
+    t_release = len(qpos) - 1 if t_release is None else min(t_release, len(qpos) - 1)
+    scene = Scene(SceneConfig(episode.robot_type, table_height_m=-10.0))
+    data = mujoco.MjData(scene.model)
+
+    def tcp_pose(arm_qpos: np.ndarray) -> np.ndarray:
+        data.qpos[:] = scene.data.qpos
+        data.qpos[scene.arm_qpos_adr] = arm_qpos
+        mujoco.mj_kinematics(scene.model, data)
+        pose = np.eye(4)
+        pose[:3, :3] = data.site_xmat[scene.tcp_site_id].reshape(3, 3)
+        pose[:3, 3] = data.site_xpos[scene.tcp_site_id]
+        return pose
+
+    try:
+        grasp_pose = tcp_pose(qpos[t_grasp])
+        fingertip_z = fingertip_bottom_z(scene, qpos[t_grasp])
+        views = {}
+        gripper = np.asarray(episode.gripper, dtype=np.float64)[:, None]
+        for name, calibration in cameras.items():
+            offset = float(calibration.extra.get("time_offset_frames", 0.0) or 0.0)
+            times = np.arange(len(real[name])) + offset
+            arm = interpolate_rows(qpos, times)
+            closure = interpolate_rows(gripper, times)[:, 0]
+            rest = times <= t_grasp
+            carry = (times > t_grasp + skip_after_grasp) & (times < t_release)
+            poses = np.stack([grasp_pose if r else tcp_pose(q) for q, r in zip(arm, rest, strict=True)])
+            masks = render_robot_masks(episode.robot_type, calibration, arm, closure)
+            views[name] = ObjectView(calibration, real[name], backgrounds[name], masks, poses, rest, carry)
+    finally:
+        scene.close()
+    return views, grasp_pose, fingertip_z
+
+
+def episode_table(
+    episode: Episode,
+    real: dict[str, np.ndarray],
+    backgrounds: dict[str, np.ndarray],
+    cameras: dict[str, CameraCalibration],
+    plan: ReplayPlan,
+    cache_dir: Path | None = None,
+    config: TableFitConfig | None = None,
+) -> TableEstimate:
+    """The table height of an episode from its video (:func:`fit_table_height`), from the cache or fitted.
+
+    Args:
+        episode: The source episode (with a grasp).
+        real: Camera -> ``(T, H, W, 3)`` uint8 real frames.
+        backgrounds: Camera -> ``(T, H, W, 3)`` uint8 clean backgrounds.
+        cameras: Camera -> registered calibration at the frames' size.
+        plan: The episode's replay plan (tracked joints, grasp and release).
+        cache_dir: Cache folder (``ROOT/<episode>/<hash>.json``), or None.
+        config: Thresholds.
+    """
+    config = config or TableFitConfig()
+    path = None
+    if cache_dir is not None:
+        path = _cache_path(cache_dir, episode, real, backgrounds, cameras, plan, config)
+        if path.is_file():
+            try:
+                return TableEstimate.from_json(json.loads(path.read_text()))
+            except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError):
+                pass  # a damaged entry is fitted again
+    with stage("table fit"):
+        views, grasp_pose, fingertip_z = object_views(episode, real, backgrounds, cameras, plan,
+                                                      config.skip_after_grasp)  # fmt: skip
+        table = fit_table_height(views, grasp_pose, fingertip_z, config)
+    if table.table_height_m is None:
+        logger.info("%s: table height from the fingertips (%s)", episode.episode_id, table.reason)
+    if path is not None:
+        write_json_atomic(path, table.to_json())
+    return table
+
+
+def _cache_path(
+    root: Path, episode: Episode, real: dict[str, np.ndarray], backgrounds: dict[str, np.ndarray],
+    cameras: dict[str, CameraCalibration], plan: ReplayPlan, config: TableFitConfig,
+) -> Path:  # fmt: skip
+    digest = hashlib.sha256()
+    digest.update(json.dumps({
+        "version": CACHE_VERSION, "cameras": {n: c.to_json() for n, c in sorted(cameras.items())},
+        "events": [plan.events.t_grasp, plan.events.t_release], "config": dataclasses.asdict(config),
+    }, sort_keys=True, default=str).encode())  # fmt: skip
+    digest.update(np.ascontiguousarray(plan.tracked.qpos).tobytes())
+    digest.update(np.ascontiguousarray(episode.gripper).tobytes())
+    for name in sorted(cameras):  # the pixels the fit reads
+        digest.update(np.ascontiguousarray(real[name]).tobytes())
+        digest.update(np.ascontiguousarray(backgrounds[name]).tobytes())
+    return Path(root) / episode_folder(episode.episode_id) / f"{digest.hexdigest()[:16]}.json"

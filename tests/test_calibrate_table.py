@@ -1,0 +1,108 @@
+"""The table's height from the real object seen resting and carried: found in a lab scene, refused without evidence."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from rebot_lerobot.calibrate.table import (
+    ObjectView,
+    TableEstimate,
+    TableFitConfig,
+    episode_table,
+    fit_table_height,
+    object_views,
+)
+from rebot_lerobot.episode import Episode
+from rebot_lerobot.frames import ArrayFrames
+from rebot_lerobot.labscene import (
+    ORIGINAL_OBJECTS,
+    WIDOWX,
+    lab_episode,
+    lab_layout,
+    perturbed_camera,
+    render_lab_episode,
+    scaled_layout,
+)
+from rebot_lerobot.replay.env import ReplayPlan, plan_replay
+
+pytestmark = pytest.mark.robot_models
+
+
+@pytest.fixture(scope="module")
+def lab() -> tuple[object, Episode, ReplayPlan, dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """A WidowX lab episode at 320x240 (the table top at z = 0; the scripted grasp closes 8 mm above it):
+    layout, episode, plan, frames and the true robot-free, object-free background."""
+    layout = scaled_layout(lab_layout(WIDOWX, 0, 0), 0.5)
+    motion = lab_episode(layout, 0)
+    render = render_lab_episode(layout, motion, ORIGINAL_OBJECTS[WIDOWX])
+    episode = dataclasses.replace(motion, cameras={n: ArrayFrames(f) for n, f in render.frames.items()})
+    backgrounds = {n: np.ascontiguousarray(np.broadcast_to(b, render.frames[n].shape))
+                   for n, b in render.background.items()}  # fmt: skip
+    return layout, episode, plan_replay(episode), render.frames, backgrounds
+
+
+def test_the_lab_table_is_found_from_the_object_and_cached(lab, tmp_path) -> None:
+    layout, episode, plan, frames, backgrounds = lab
+    table = episode_table(episode, frames, backgrounds, layout.cameras, plan, tmp_path)
+    assert table.reason is None and table.table_height_m is not None
+    # The fingertip rule puts it 5 mm high; the object says where it is (-1.0 mm when written).
+    assert plan.table_height_m > 0.004
+    assert abs(table.table_height_m) < 0.002, table
+    assert table.sigma_m < 0.002 and table.rest_points >= 2 and table.carry_points >= 4
+    assert table.table_height_m < table.fingertip_z_m
+    (cached,) = tmp_path.rglob("*.json")
+    assert TableEstimate.from_json(json.loads(cached.read_text())) == TableEstimate.from_json(table.to_json())
+    # The cached entry is what a second call returns (a damaged one is fitted again)
+    cached.write_text(json.dumps({**table.to_json(), "table_height_m": 0.5}))
+    assert episode_table(episode, frames, backgrounds, layout.cameras, plan, tmp_path).table_height_m == 0.5
+    cached.write_text("{not json")
+    again = episode_table(episode, frames, backgrounds, layout.cameras, plan, tmp_path)
+    assert again.table_height_m == pytest.approx(table.table_height_m)
+
+
+def test_no_object_or_a_wrong_camera_gives_no_height(lab) -> None:
+    layout, episode, plan, frames, backgrounds = lab
+    # The frames as their own background: nothing differs, so no object is seen
+    nothing = episode_table(episode, frames, {n: f.copy() for n, f in frames.items()}, layout.cameras, plan)
+    assert nothing.table_height_m is None and "object seen at rest in 0" in nothing.reason
+    # A camera 3 cm and 2 degrees off: the points do not fit one rigid point below the fingertips
+    rng = np.random.default_rng(0)
+    off = {n: perturbed_camera(c, 0.03, 2.0, rng) for n, c in layout.cameras.items()}
+    wrong = episode_table(episode, frames, backgrounds, off, plan)
+    assert wrong.table_height_m is None and wrong.reason
+    # The same camera twice, one of them 3 cm off: the two do not agree
+    views, grasp_pose, fingertip_z = object_views(episode, frames, backgrounds, layout.cameras, plan)
+    ((name, view),) = views.items()
+    pair = {"true": view, "off": dataclasses.replace(view, calibration=off[name])}
+    assert fit_table_height(pair, grasp_pose, fingertip_z).table_height_m is None
+
+
+def test_views_and_config_are_checked(lab) -> None:
+    layout, _, _, frames, backgrounds = lab
+    calibration = layout.cameras["image_0"]
+    n, h, w = len(frames["image_0"]), calibration.height, calibration.width
+    good = dict(frames=frames["image_0"], backgrounds=backgrounds["image_0"], robot_masks=np.zeros((n, h, w), bool),
+                tcp_poses=np.tile(np.eye(4), (n, 1, 1)), rest=np.arange(n) < 3, carry=np.arange(n) > 5)  # fmt: skip
+    ObjectView(calibration, **good)
+    with pytest.raises(ValueError, match="backgrounds"):
+        ObjectView(calibration, **{**good, "backgrounds": backgrounds["image_0"][:, :10]})
+    with pytest.raises(ValueError, match="robot_masks"):
+        ObjectView(calibration, **{**good, "robot_masks": np.zeros((n - 1, h, w), bool)})
+    with pytest.raises(ValueError, match="disjoint"):
+        ObjectView(calibration, **{**good, "carry": np.ones(n, bool)})
+    with pytest.raises(ValueError, match="difference_levels"):
+        TableFitConfig(difference_levels=0)
+    with pytest.raises(ValueError, match="min_rest_frames"):
+        TableFitConfig(min_carry_frames=0)
+
+
+def test_estimate_round_trips_through_json() -> None:
+    found = TableEstimate(-0.001, 0.0006, 0.45, 12, 15, 0.0083, None)
+    assert TableEstimate.from_json(json.loads(json.dumps(found.to_json()))) == found
+    refused = TableEstimate(None, float("nan"), float("nan"), 0, 0, 0.0083, "object seen at rest in 0")
+    back = TableEstimate.from_json(json.loads(json.dumps(refused.to_json())))
+    assert back.table_height_m is None and back.reason == refused.reason and np.isnan(back.sigma_m)
