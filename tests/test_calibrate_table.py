@@ -66,14 +66,20 @@ def test_the_lab_table_is_found_from_the_object_and_cached(lab, tmp_path) -> Non
 
 def test_no_object_or_a_wrong_camera_gives_no_height(lab) -> None:
     layout, episode, plan, frames, backgrounds = lab
-    # The frames as their own background: nothing differs, so no object is seen
+    # The frames as their own background: nothing differs, so no object is seen carried (at rest it is told
+    # from the table the carry frames show)
     nothing = episode_table(episode, frames, {n: f.copy() for n, f in frames.items()}, layout.cameras, plan)
-    assert nothing.table_height_m is None and "object seen at rest in 0" in nothing.reason
+    assert nothing.table_height_m is None and "carried in 0 frames" in nothing.reason
     # A camera 3 cm and 2 degrees off: the points do not fit one rigid point below the fingertips
     rng = np.random.default_rng(0)
     off = {n: perturbed_camera(c, 0.03, 2.0, rng) for n, c in layout.cameras.items()}
     wrong = episode_table(episode, frames, backgrounds, off, plan)
     assert wrong.table_height_m is None and wrong.reason
+    # A camera accepted by hand (its registration not confident) is not triangulated with
+    by_hand = {n: dataclasses.replace(c, extra={**c.extra, "accepted_by_hand": True})
+               for n, c in layout.cameras.items()}  # fmt: skip
+    refused = episode_table(episode, frames, backgrounds, by_hand, plan)
+    assert refused.table_height_m is None and "precisely enough" in refused.reason
     # The same camera twice, one of them 3 cm off: the two do not agree
     views, grasp_pose, fingertip_z = object_views(episode, frames, backgrounds, layout.cameras, plan)
     ((name, view),) = views.items()

@@ -28,6 +28,7 @@ import dataclasses
 import hashlib
 import json
 import logging
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -57,8 +58,8 @@ class TableFitConfig:
 
     Attributes:
         difference_levels: A pixel differs from the background by more than this (max over RGB, 0-255).
-        shadow_ratio_spread: A darker pixel whose channel ratios to the background lie within this of
-            each other is shadow, not object.
+        shadow_ratio_spread: A pixel whose channel ratios to the background lie within this (relative) of
+            each other is shadow (in the frame or in the reference), not object.
         robot_margin_fraction: The twin robot mask is dilated by this fraction of the image diagonal
             (registration error) before it is left out.
         search_radius_m: The object is looked for within this distance of the tcp (metres, projected at
@@ -205,7 +206,8 @@ def lowest_object_point(
     real, clean = frame.astype(np.int16), background.astype(np.int16)
     differs = np.abs(real - clean).max(axis=-1) > config.difference_levels
     ratio = (real + 1.0) / (clean + 1.0)
-    shadow = (ratio.max(axis=-1) < 1.0 - 0.03) & (np.ptp(ratio, axis=-1) < config.shadow_ratio_spread)
+    # darker or brighter by one ratio in every channel: a shadow in the frame, or in the reference
+    shadow = np.ptp(np.log(ratio), axis=-1) < np.log1p(config.shadow_ratio_spread)
     margin = max(1, round(config.robot_margin_fraction * np.hypot(W, H)))
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * margin + 1, 2 * margin + 1))
     robot = cv2.dilate(robot_mask.astype(np.uint8), kernel) > 0
@@ -395,10 +397,56 @@ def object_views(
             carry = (times > t_grasp + skip_after_grasp) & (times < t_release)
             poses = np.stack([grasp_pose if r else tcp_pose(q) for q, r in zip(arm, rest, strict=True)])
             masks = render_robot_masks(episode.robot_type, calibration, arm, closure)
-            views[name] = ObjectView(calibration, real[name], backgrounds[name], masks, poses, rest, carry)
+            clean = backgrounds[name].copy()
+            clean[rest] = rest_reference(real[name], masks, poses, calibration, carry, backgrounds[name][rest][0])
+            views[name] = ObjectView(calibration, real[name], clean, masks, poses, rest, carry)
     finally:
         scene.close()
     return views, grasp_pose, fingertip_z
+
+
+def rest_reference(
+    frames: np.ndarray,
+    robot_masks: np.ndarray,
+    tcp_poses: np.ndarray,
+    calibration: CameraCalibration,
+    carried: np.ndarray,
+    fallback: np.ndarray,
+    away_m: float = 0.10,
+) -> np.ndarray:
+    """``(H, W, 3)`` uint8: what lies where the object rested, from the frames it is carried in.
+
+    The inpainted background guesses the table under the resting object, and a guess that differs from the
+    real table around the object reads as object (a lowest point below the real one). While the object is
+    carried, the video shows that table: per pixel, the median of the ``carried`` frames where neither the
+    twin robot nor the object (within ``away_m`` of the tcp) covers it; ``fallback`` where none does. (Not
+    after the release: the object may be put down near where it was.)
+    """
+    H, W = robot_masks.shape[1:]
+    rows, cols = np.ogrid[0:H, 0:W]
+    stack, seen = [], []
+    for f in np.flatnonzero(carried):
+        depth = (np.linalg.inv(calibration.T_world_from_camera) @ np.append(tcp_poses[f][:3, 3], 1.0))[2]
+        if depth <= 0.05:
+            continue
+        u, v = calibration.project(tcp_poses[f][None, :3, 3])[0]
+        radius = calibration.K[0, 0] * away_m / depth
+        hidden = robot_masks[f] | ((cols - u) ** 2 + (rows - v) ** 2 < radius**2)
+        stack.append(frames[f])
+        seen.append(~hidden)
+    if not stack:
+        return fallback
+    values = np.where(np.stack(seen)[..., None], np.stack(stack).astype(np.float32), np.nan)
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN pixels: the fallback below
+        median = np.nanmedian(values, axis=0)
+    return np.where(np.isfinite(median), median, fallback).round().astype(np.uint8)
+
+
+def precise_enough(camera: CameraCalibration) -> bool:
+    """Whether a camera may be triangulated with: not marked unverified (``calibrate.cameras``) nor accepted by
+    hand (a registration judged by its overlay, not confident); a dataset's or user's calibration is."""
+    return camera.extra.get("verified") is not False and not camera.extra.get("accepted_by_hand")
 
 
 def episode_table(
@@ -430,10 +478,17 @@ def episode_table(
                 return TableEstimate.from_json(json.loads(path.read_text()))
             except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError):
                 pass  # a damaged entry is fitted again
-    with stage("table fit"):
-        views, grasp_pose, fingertip_z = object_views(episode, real, backgrounds, cameras, plan,
-                                                      config.skip_after_grasp)  # fmt: skip
-        table = fit_table_height(views, grasp_pose, fingertip_z, config)
+    # Triangulation needs each camera to a fraction of a centimetre: a camera 2 cm off moves the point with
+    # it, and a fit through two such cameras can still agree with itself (lab Panda: 18-20 mm low).
+    precise = {name: c for name, c in cameras.items() if precise_enough(c)}
+    if not precise:
+        reason = "no camera registered precisely enough to triangulate (not verified, or accepted by hand)"
+        table = TableEstimate(None, float("nan"), float("nan"), 0, 0, float("nan"), reason)
+    else:
+        with stage("table fit"):
+            views, grasp_pose, fingertip_z = object_views(episode, real, backgrounds, precise, plan,
+                                                          config.skip_after_grasp)  # fmt: skip
+            table = fit_table_height(views, grasp_pose, fingertip_z, config)
     if table.table_height_m is None:
         logger.info("%s: table height from the fingertips (%s)", episode.episode_id, table.reason)
     if path is not None:
