@@ -203,15 +203,21 @@ def lowest_object_point(
         is no silhouette near the anchor or the robot hides its lowest pixel.
     """
     H, W = robot_mask.shape
-    real, clean = frame.astype(np.int16), background.astype(np.int16)
+    margin = max(1, round(config.robot_margin_fraction * np.hypot(W, H)))
+    # Work in the disk's box, padded so the dilated robot and the check below the base are as on the frame.
+    pad = 3 * margin + 2
+    x0, x1 = max(0, int(anchor_uv[0] - radius_px) - pad), min(W, int(np.ceil(anchor_uv[0] + radius_px)) + pad + 1)
+    y0, y1 = max(0, int(anchor_uv[1] - radius_px) - pad), min(H, int(np.ceil(anchor_uv[1] + radius_px)) + pad + 1)
+    if x0 >= x1 or y0 >= y1:
+        return None  # the anchor is off the frame
+    real, clean = frame[y0:y1, x0:x1].astype(np.int16), background[y0:y1, x0:x1].astype(np.int16)
     differs = np.abs(real - clean).max(axis=-1) > config.difference_levels
     ratio = (real + 1.0) / (clean + 1.0)
     # darker or brighter by one ratio in every channel: a shadow in the frame, or in the reference
     shadow = np.ptp(np.log(ratio), axis=-1) < np.log1p(config.shadow_ratio_spread)
-    margin = max(1, round(config.robot_margin_fraction * np.hypot(W, H)))
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * margin + 1, 2 * margin + 1))
-    robot = cv2.dilate(robot_mask.astype(np.uint8), kernel) > 0
-    rows, cols = np.ogrid[0:H, 0:W]
+    robot = cv2.dilate(robot_mask[y0:y1, x0:x1].astype(np.uint8), kernel) > 0
+    rows, cols = np.ogrid[y0:y1, x0:x1]
     near = (cols - anchor_uv[0]) ** 2 + (rows - anchor_uv[1]) ** 2 < radius_px**2
     candidate = (differs & ~shadow & ~robot & near).astype(np.uint8)
     candidate = cv2.morphologyEx(candidate, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))  # speckle out
@@ -221,20 +227,20 @@ def lowest_object_point(
         if stats[label, cv2.CC_STAT_AREA] < config.min_component_px:
             continue
         ys, xs = np.nonzero(labels == label)
-        distance = float(np.min(np.hypot(xs - anchor_uv[0], ys - anchor_uv[1])))
+        distance = float(np.min(np.hypot(xs + x0 - anchor_uv[0], ys + y0 - anchor_uv[1])))
         if distance < best_distance:
             best, best_distance = (xs, ys), distance
     if best is None:
         return None
     xs, ys = best
     v_low = int(ys.max())
-    if v_low >= H - 2:  # cut by the frame's edge: the base may lie below it
+    if v_low + y0 >= H - 2:  # cut by the frame's edge: the base may lie below it
         return None
     u = float(xs[ys >= v_low - 1].mean())
-    below = robot[v_low + 1 : min(H, v_low + 1 + 2 * margin), max(0, round(u) - margin) : round(u) + margin + 1]
+    below = robot[v_low + 1 : v_low + 1 + 2 * margin, max(0, round(u) - margin) : round(u) + margin + 1]
     if below.any():  # the robot (a finger) lies just below: the base may be behind it
         return None
-    return u, v_low + 0.5
+    return u + x0, v_low + y0 + 0.5
 
 
 def fit_table_height(
@@ -360,6 +366,7 @@ def object_views(
     cameras: dict[str, CameraCalibration],
     plan: ReplayPlan,
     skip_after_grasp: int = 1,
+    search_radius_m: float = 0.10,
 ) -> tuple[dict[str, ObjectView], np.ndarray, float]:
     """Each camera's :class:`ObjectView` of an episode with a grasp, the tcp's grasp pose and the fingertip bound.
 
@@ -398,7 +405,14 @@ def object_views(
             poses = np.stack([grasp_pose if r else tcp_pose(q) for q, r in zip(arm, rest, strict=True)])
             masks = render_robot_masks(episode.robot_type, calibration, arm, closure)
             clean = backgrounds[name].copy()
-            clean[rest] = rest_reference(real[name], masks, poses, calibration, carry, backgrounds[name][rest][0])
+            if rest.any():
+                depth = (np.linalg.inv(calibration.T_world_from_camera) @ np.append(grasp_pose[:3, 3], 1.0))[2]
+                u, v = calibration.project(grasp_pose[None, :3, 3])[0]
+                r = calibration.K[0, 0] * search_radius_m / max(depth, 0.05)  # where the resting object is sought
+                H, W = masks.shape[1:]
+                box = (max(0, int(v - r)), min(H, int(v + r) + 2), max(0, int(u - r)), min(W, int(u + r) + 2))
+                first_rest = backgrounds[name][np.flatnonzero(rest)[0]]
+                clean[rest] = rest_reference(real[name], masks, poses, calibration, carry, first_rest, box)
             views[name] = ObjectView(calibration, real[name], clean, masks, poses, rest, carry)
     finally:
         scene.close()
@@ -412,6 +426,7 @@ def rest_reference(
     calibration: CameraCalibration,
     carried: np.ndarray,
     fallback: np.ndarray,
+    box: tuple[int, int, int, int] | None = None,
     away_m: float = 0.10,
 ) -> np.ndarray:
     """``(H, W, 3)`` uint8: what lies where the object rested, from the frames it is carried in.
@@ -420,10 +435,12 @@ def rest_reference(
     real table around the object reads as object (a lowest point below the real one). While the object is
     carried, the video shows that table: per pixel, the median of the ``carried`` frames where neither the
     twin robot nor the object (within ``away_m`` of the tcp) covers it; ``fallback`` where none does. (Not
-    after the release: the object may be put down near where it was.)
+    after the release: the object may be put down near where it was.) Only within ``box`` ``(y0, y1, x0,
+    x1)`` when given (where the resting object is looked for); ``fallback`` elsewhere.
     """
     H, W = robot_masks.shape[1:]
-    rows, cols = np.ogrid[0:H, 0:W]
+    y0, y1, x0, x1 = box if box is not None else (0, H, 0, W)
+    rows, cols = np.ogrid[y0:y1, x0:x1]
     stack, seen = [], []
     for f in np.flatnonzero(carried):
         depth = (np.linalg.inv(calibration.T_world_from_camera) @ np.append(tcp_poses[f][:3, 3], 1.0))[2]
@@ -431,16 +448,19 @@ def rest_reference(
             continue
         u, v = calibration.project(tcp_poses[f][None, :3, 3])[0]
         radius = calibration.K[0, 0] * away_m / depth
-        hidden = robot_masks[f] | ((cols - u) ** 2 + (rows - v) ** 2 < radius**2)
-        stack.append(frames[f])
+        hidden = robot_masks[f, y0:y1, x0:x1] | ((cols - u) ** 2 + (rows - v) ** 2 < radius**2)
+        stack.append(frames[f, y0:y1, x0:x1])
         seen.append(~hidden)
-    if not stack:
-        return fallback
+    reference = fallback.copy()
+    if not stack or y0 >= y1 or x0 >= x1:
+        return reference
     values = np.where(np.stack(seen)[..., None], np.stack(stack).astype(np.float32), np.nan)
     with np.errstate(all="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN pixels: the fallback below
         median = np.nanmedian(values, axis=0)
-    return np.where(np.isfinite(median), median, fallback).round().astype(np.uint8)
+    window = reference[y0:y1, x0:x1]
+    reference[y0:y1, x0:x1] = np.where(np.isfinite(median), median, window).round().astype(np.uint8)
+    return reference
 
 
 def precise_enough(camera: CameraCalibration) -> bool:
@@ -487,7 +507,7 @@ def episode_table(
     else:
         with stage("table fit"):
             views, grasp_pose, fingertip_z = object_views(episode, real, backgrounds, precise, plan,
-                                                          config.skip_after_grasp)  # fmt: skip
+                                                          config.skip_after_grasp, config.search_radius_m)  # fmt: skip
             table = fit_table_height(views, grasp_pose, fingertip_z, config)
     if table.table_height_m is None:
         logger.info("%s: table height from the fingertips (%s)", episode.episode_id, table.reason)
