@@ -237,7 +237,8 @@ def lowest_object_point(
     if v_low + y0 >= H - 2:  # cut by the frame's edge: the base may lie below it
         return None
     u = float(xs[ys >= v_low - 1].mean())
-    below = robot[v_low + 1 : v_low + 1 + 2 * margin, max(0, round(u) - margin) : round(u) + margin + 1]
+    column = int(np.floor(u + 0.5))  # not round(): half-pixel ties would depend on where the box starts
+    below = robot[v_low + 1 : v_low + 1 + 2 * margin, max(0, column - margin) : column + margin + 1]
     if below.any():  # the robot (a finger) lies just below: the base may be behind it
         return None
     return u + x0, v_low + y0 + 0.5
