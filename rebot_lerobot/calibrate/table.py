@@ -15,11 +15,17 @@ point's height at the grasp. For a round or boxy base seen from above, the lowes
 along the base's rim as the view turns, at the rim's height: the slide costs residual, not height.
 
 The silhouette is what differs from the clean background (the background stage's) near the tcp, away
-from the twin robot and not shadow-like (every channel darker by one ratio). A frame counts only where
-the robot does not touch the silhouette's lowest pixel from below (a base hidden behind a finger says
-nothing). The estimate is used only when the fit explains its points and its height is certain to a few
-millimetres, below the fingertips; otherwise :attr:`TableEstimate.table_height_m` is None with the reason,
-and the fingertip rule stays.
+from the twin robot and not shadow-like (every channel scaled by one ratio); at rest it is told from the
+table the carry frames show where the object rested (:func:`rest_reference`), not from the inpainted
+guess. A frame counts only where the robot does not touch the silhouette's lowest pixel from below (a
+base hidden behind a finger says nothing). The estimate is used only when the fit explains its points,
+its height is certain to a few millimetres, the cameras agree and it lies below the fingertips, and only
+cameras precise enough to triangulate with are used (:func:`precise_enough`); otherwise
+:attr:`TableEstimate.table_height_m` is None with the reason, and the fingertip rule stays.
+
+Measured (README, "Replay in the digital twin"): lab WidowX episodes 0.4-1.2 mm from the true table (the
+fingertip rule: 5.3 mm); the shared Bridge episodes keep the rule (soft objects, a registration good to
+3.5-6 px).
 """
 
 from __future__ import annotations
