@@ -186,6 +186,17 @@ class TableEstimate:
                    number(data.get("fingertip_z_m")), data.get("reason"))  # fmt: skip
 
 
+def search_disk(
+    calibration: CameraCalibration, point_m: np.ndarray, radius_m: float
+) -> tuple[np.ndarray, float] | None:
+    """The disk ``(centre uv, radius px)`` a ball of ``radius_m`` about ``point_m`` (world) covers in the image, at the
+    point's depth; None for a point behind or within 5 cm of the camera."""
+    depth = float((np.linalg.inv(calibration.T_world_from_camera) @ np.append(point_m, 1.0))[2])
+    if depth <= 0.05:
+        return None
+    return calibration.project(np.asarray(point_m)[None])[0], float(calibration.K[0, 0] * radius_m / depth)
+
+
 def lowest_object_point(
     frame: np.ndarray,
     background: np.ndarray,
@@ -267,13 +278,10 @@ def fit_table_height(
         calibration = view.calibration
         for f in np.flatnonzero(view.rest | view.carry):
             pose = view.tcp_poses[f]
-            depth = (np.linalg.inv(calibration.T_world_from_camera) @ np.append(pose[:3, 3], 1.0))[2]
-            if depth <= 0.05:
+            disk = search_disk(calibration, pose[:3, 3], config.search_radius_m)
+            if disk is None:
                 continue  # the tcp is behind or at the camera
-            anchor = calibration.project(pose[None, :3, 3])[0]
-            radius = calibration.K[0, 0] * config.search_radius_m / depth
-            found = lowest_object_point(view.frames[f], view.backgrounds[f], view.robot_masks[f], anchor, radius,
-                                        config)  # fmt: skip
+            found = lowest_object_point(view.frames[f], view.backgrounds[f], view.robot_masks[f], *disk, config)
             if found is not None:
                 points.append(_Point(camera, calibration, pose, np.array(found), bool(view.rest[f])))
     rest = sum(p.rest for p in points)
@@ -412,10 +420,9 @@ def object_views(
             poses = np.stack([grasp_pose if r else tcp_pose(q) for q, r in zip(arm, rest, strict=True)])
             masks = render_robot_masks(episode.robot_type, calibration, arm, closure)
             clean = backgrounds[name].copy()
-            if rest.any():
-                depth = (np.linalg.inv(calibration.T_world_from_camera) @ np.append(grasp_pose[:3, 3], 1.0))[2]
-                u, v = calibration.project(grasp_pose[None, :3, 3])[0]
-                r = calibration.K[0, 0] * search_radius_m / max(depth, 0.05)  # where the resting object is sought
+            disk = search_disk(calibration, grasp_pose[:3, 3], search_radius_m)  # where the resting object is sought
+            if rest.any() and disk is not None:
+                (u, v), r = disk
                 H, W = masks.shape[1:]
                 box = (max(0, int(v - r)), min(H, int(v + r) + 2), max(0, int(u - r)), min(W, int(u + r) + 2))
                 first_rest = backgrounds[name][np.flatnonzero(rest)[0]]
@@ -450,11 +457,10 @@ def rest_reference(
     rows, cols = np.ogrid[y0:y1, x0:x1]
     stack, seen = [], []
     for f in np.flatnonzero(carried):
-        depth = (np.linalg.inv(calibration.T_world_from_camera) @ np.append(tcp_poses[f][:3, 3], 1.0))[2]
-        if depth <= 0.05:
+        disk = search_disk(calibration, tcp_poses[f][:3, 3], away_m)
+        if disk is None:
             continue
-        u, v = calibration.project(tcp_poses[f][None, :3, 3])[0]
-        radius = calibration.K[0, 0] * away_m / depth
+        (u, v), radius = disk
         hidden = robot_masks[f, y0:y1, x0:x1] | ((cols - u) ** 2 + (rows - v) ** 2 < radius**2)
         stack.append(frames[f, y0:y1, x0:x1])
         seen.append(~hidden)
