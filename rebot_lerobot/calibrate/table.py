@@ -116,7 +116,7 @@ class ObjectView:
         calibration: The registered camera.
         frames: ``(F, H, W, 3)`` uint8 real frames.
         backgrounds: ``(F, H, W, 3)`` uint8 clean backgrounds of those frames.
-        robot_masks: ``(F, H, W)`` bool twin robot at those frames.
+        robot_masks: ``(F, H, W)`` bool twin robot at those frames (read only at rest and carry frames).
         tcp_poses: ``(F, 4, 4)`` the pose (world) the object is rigid with in each frame: the tcp's grasp
             pose at rest, the tcp's pose while carried.
         rest: ``(F,)`` bool frames where the object rests on the table.
@@ -418,7 +418,10 @@ def object_views(
             rest = times <= t_grasp
             carry = (times > t_grasp + skip_after_grasp) & (times < t_release)
             poses = np.stack([grasp_pose if r else tcp_pose(q) for q, r in zip(arm, rest, strict=True)])
-            masks = render_robot_masks(episode.robot_type, calibration, arm, closure)
+            used = rest | carry  # the frames after the release are not read: not rendered
+            masks = np.zeros((len(times), calibration.height, calibration.width), dtype=bool)
+            if used.any():
+                masks[used] = render_robot_masks(episode.robot_type, calibration, arm[used], closure[used])
             clean = backgrounds[name].copy()
             disk = search_disk(calibration, grasp_pose[:3, 3], search_radius_m)  # where the resting object is sought
             if rest.any() and disk is not None:
