@@ -1,11 +1,13 @@
-"""Folder names from ids, and the atomic JSON write: the rules every on-disk cache and record follows."""
+"""Folder names from ids, content keys, and the atomic JSON write: the rules every on-disk cache and record follows."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import re
 import uuid
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +22,16 @@ def episode_folder(episode_id: str) -> Path:
     """A relative folder for an episode id, one level per ``/``-separated part (``bridge_v2/episode_0``)."""
     parts = [safe_component(p) for p in episode_id.split("/") if p]
     return Path(*parts) if parts else Path("_")
+
+
+def content_key(meta: dict, arrays: Iterable[np.ndarray] = ()) -> str:
+    """16 hex digits naming what a cached result depends on: ``meta`` (as JSON, keys sorted) and, in order, the
+    bytes of ``arrays``."""
+    digest = hashlib.sha256()
+    digest.update(json.dumps(meta, sort_keys=True, default=str).encode())
+    for array in arrays:
+        digest.update(np.ascontiguousarray(array).tobytes())
+    return digest.hexdigest()[:16]
 
 
 def json_default(value: object) -> object:

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from rebot_lerobot.paths import episode_folder, safe_component
+import numpy as np
+
+from rebot_lerobot.paths import content_key, episode_folder, safe_component
 
 
 def test_safe_component_replaces_what_a_file_system_may_not_hold() -> None:
@@ -18,3 +20,13 @@ def test_episode_folder_keeps_one_level_per_part() -> None:
     assert episode_folder("bridge_v2/episode_0") == Path("bridge_v2/episode_0")
     assert episode_folder("/droid//ep 3/") == Path("droid/ep_3")
     assert episode_folder("/") == Path("_")
+
+
+def test_content_key_names_the_meta_and_the_bytes() -> None:
+    frames = np.zeros((2, 4, 4, 3), np.uint8)
+    key = content_key({"version": 1, "cameras": ["a"]}, [frames])
+    assert len(key) == 16 and key == content_key({"cameras": ["a"], "version": 1}, [frames.copy()])  # key order
+    assert key != content_key({"version": 2, "cameras": ["a"]}, [frames])
+    changed = frames.copy()
+    changed[1, 2, 3, 0] = 1
+    assert key != content_key({"version": 1, "cameras": ["a"]}, [changed])

@@ -31,7 +31,6 @@ fingertip rule: 5.3 mm); the shared Bridge episodes keep the rule (soft objects,
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import logging
 import warnings
@@ -46,7 +45,7 @@ from rebot_lerobot.calibrate.evidence import interpolate_rows
 from rebot_lerobot.calibrate.silhouette import render_robot_masks
 from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.episode import Episode
-from rebot_lerobot.paths import episode_folder, write_json_atomic
+from rebot_lerobot.paths import content_key, episode_folder, write_json_atomic
 from rebot_lerobot.replay.env import ReplayPlan
 from rebot_lerobot.replay.table import fingertip_bottom_z
 from rebot_lerobot.timing import stage
@@ -536,14 +535,12 @@ def _cache_path(
     root: Path, episode: Episode, real: dict[str, np.ndarray], backgrounds: dict[str, np.ndarray],
     cameras: dict[str, CameraCalibration], plan: ReplayPlan, config: TableFitConfig,
 ) -> Path:  # fmt: skip
-    digest = hashlib.sha256()
-    digest.update(json.dumps({
-        "version": CACHE_VERSION, "cameras": {n: c.to_json() for n, c in sorted(cameras.items())},
-        "events": [plan.events.t_grasp, plan.events.t_release], "config": dataclasses.asdict(config),
-    }, sort_keys=True, default=str).encode())  # fmt: skip
-    digest.update(np.ascontiguousarray(plan.tracked.qpos).tobytes())
-    digest.update(np.ascontiguousarray(episode.gripper).tobytes())
-    for name in sorted(cameras):  # the pixels the fit reads
-        digest.update(np.ascontiguousarray(real[name]).tobytes())
-        digest.update(np.ascontiguousarray(backgrounds[name]).tobytes())
-    return Path(root) / episode_folder(episode.episode_id) / f"{digest.hexdigest()[:16]}.json"
+    meta = {
+        "version": CACHE_VERSION,
+        "cameras": {n: c.to_json() for n, c in sorted(cameras.items())},
+        "events": [plan.events.t_grasp, plan.events.t_release],
+        "config": dataclasses.asdict(config),
+    }
+    pixels = [a for name in sorted(cameras) for a in (real[name], backgrounds[name])]  # the pixels the fit reads
+    key = content_key(meta, [plan.tracked.qpos, episode.gripper, *pixels])
+    return Path(root) / episode_folder(episode.episode_id) / f"{key}.json"

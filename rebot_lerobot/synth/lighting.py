@@ -30,7 +30,7 @@ from rebot_lerobot.calibrate.layer_lighting import fit_layer_lighting
 from rebot_lerobot.calibrate.light import LightEstimate, LightFitConfig, ShadowEvidence, fit_light
 from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.episode import Episode
-from rebot_lerobot.paths import episode_folder, write_json_atomic
+from rebot_lerobot.paths import content_key, episode_folder, write_json_atomic
 from rebot_lerobot.replay.env import ReplayEnv, ReplayPlan
 from rebot_lerobot.synth.composite import CastShadow
 from rebot_lerobot.timing import stage
@@ -147,16 +147,16 @@ def _cache_path(
     cameras: dict[str, CameraCalibration], picked: dict[str, list[int]], tracking: str,
     max_visual_faces: int | None, config: LightFitConfig,
 ) -> Path:  # fmt: skip
-    digest = hashlib.sha256()
-    digest.update(json.dumps({
-        "version": CACHE_VERSION, "cameras": {n: c.to_json() for n, c in sorted(cameras.items())}, "picked": picked,
-        "tracking": tracking, "faces": max_visual_faces, "config": dataclasses.asdict(config),
-    }, sort_keys=True, default=str).encode())  # fmt: skip
-    digest.update(np.ascontiguousarray(episode.state).tobytes())
-    for name in sorted(cameras):  # the pixels the fit reads
-        digest.update(np.ascontiguousarray(real[name][picked[name]]).tobytes())
-        digest.update(np.ascontiguousarray(backgrounds[name][picked[name]]).tobytes())
-    return Path(root) / episode_folder(episode.episode_id) / f"{digest.hexdigest()[:16]}.json"
+    meta = {
+        "version": CACHE_VERSION,
+        "cameras": {n: c.to_json() for n, c in sorted(cameras.items())},
+        "picked": picked,
+        "tracking": tracking,
+        "faces": max_visual_faces,
+        "config": dataclasses.asdict(config),
+    }
+    pixels = [a for name in sorted(cameras) for a in (real[name][picked[name]], backgrounds[name][picked[name]])]
+    return Path(root) / episode_folder(episode.episode_id) / f"{content_key(meta, [episode.state, *pixels])}.json"
 
 
 def _read(path: Path) -> LightEstimate | None:
