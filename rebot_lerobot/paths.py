@@ -7,7 +7,7 @@ import json
 import os
 import re
 import uuid
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +32,16 @@ def content_key(meta: dict, arrays: Iterable[np.ndarray] = ()) -> str:
     for array in arrays:
         digest.update(np.ascontiguousarray(array).tobytes())
     return digest.hexdigest()[:16]
+
+
+def read_cached[T](path: Path, parse: Callable[[dict], T]) -> T | None:
+    """``parse`` of the JSON cache entry at ``path``; None where there is none or it is damaged (fitted again)."""
+    if not Path(path).is_file():
+        return None
+    try:
+        return parse(json.loads(Path(path).read_text()))
+    except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError):
+        return None
 
 
 def json_default(value: object) -> object:

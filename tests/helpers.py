@@ -66,3 +66,27 @@ def psnr(a: np.ndarray, b: np.ndarray) -> float:
     """Peak signal-to-noise ratio in dB between two uint8 images."""
     mse = float(np.mean((a.astype(np.float64) - b.astype(np.float64)) ** 2))
     return float("inf") if mse == 0 else 10.0 * np.log10(255.0**2 / mse)
+
+
+def lab_widowx(scale: float, episode_index: int) -> tuple[object, object, dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """A WidowX lab scene 0 episode rendered at ``scale`` of 640x480: its layout, episode (frames with the key
+    light's shadows), frames and the true robot-free, object-free background of every frame."""
+    import dataclasses
+
+    from rebot_lerobot.frames import ArrayFrames
+    from rebot_lerobot.labscene import (
+        ORIGINAL_OBJECTS,
+        WIDOWX,
+        lab_episode,
+        lab_layout,
+        render_lab_episode,
+        scaled_layout,
+    )
+
+    layout = scaled_layout(lab_layout(WIDOWX, 0, 0), scale)
+    motion = lab_episode(layout, episode_index)
+    render = render_lab_episode(layout, motion, ORIGINAL_OBJECTS[WIDOWX])
+    episode = dataclasses.replace(motion, cameras={n: ArrayFrames(f) for n, f in render.frames.items()})
+    backgrounds = {n: np.ascontiguousarray(np.broadcast_to(b, render.frames[n].shape))
+                   for n, b in render.background.items()}  # fmt: skip
+    return layout, episode, render.frames, backgrounds

@@ -17,17 +17,11 @@ from rebot_lerobot.calibrate.table import (
     object_views,
 )
 from rebot_lerobot.episode import Episode
-from rebot_lerobot.frames import ArrayFrames
 from rebot_lerobot.labscene import (
-    ORIGINAL_OBJECTS,
-    WIDOWX,
-    lab_episode,
-    lab_layout,
     perturbed_camera,
-    render_lab_episode,
-    scaled_layout,
 )
 from rebot_lerobot.replay.env import ReplayPlan, plan_replay
+from tests.helpers import lab_widowx
 
 pytestmark = pytest.mark.robot_models
 
@@ -36,13 +30,8 @@ pytestmark = pytest.mark.robot_models
 def lab() -> tuple[object, Episode, ReplayPlan, dict[str, np.ndarray], dict[str, np.ndarray]]:
     """A WidowX lab episode at 320x240 (the table top at z = 0; the scripted grasp closes 8 mm above it):
     layout, episode, plan, frames and the true robot-free, object-free background."""
-    layout = scaled_layout(lab_layout(WIDOWX, 0, 0), 0.5)
-    motion = lab_episode(layout, 0)
-    render = render_lab_episode(layout, motion, ORIGINAL_OBJECTS[WIDOWX])
-    episode = dataclasses.replace(motion, cameras={n: ArrayFrames(f) for n, f in render.frames.items()})
-    backgrounds = {n: np.ascontiguousarray(np.broadcast_to(b, render.frames[n].shape))
-                   for n, b in render.background.items()}  # fmt: skip
-    return layout, episode, plan_replay(episode), render.frames, backgrounds
+    layout, episode, frames, backgrounds = lab_widowx(0.5, 0)
+    return layout, episode, plan_replay(episode), frames, backgrounds
 
 
 def test_the_lab_table_is_found_from_the_object_and_cached(lab, tmp_path) -> None:

@@ -14,6 +14,7 @@ from rebot_lerobot.frames import ArrayFrames
 from rebot_lerobot.labscene import ORIGINAL_OBJECTS, WIDOWX, lab_episode, lab_layout, render_lab_episode, scaled_layout
 from rebot_lerobot.replay.env import plan_replay
 from rebot_lerobot.synth.lighting import episode_light, fit_states, video_frame
+from tests.helpers import lab_widowx
 
 pytestmark = pytest.mark.robot_models
 
@@ -22,13 +23,7 @@ pytestmark = pytest.mark.robot_models
 def lab() -> tuple[object, Episode, dict[str, np.ndarray], dict[str, np.ndarray]]:
     """A WidowX lab episode at 160x120: its layout, episode (frames with the key light's shadows) and the
     true robot-free, object-free background."""
-    layout = scaled_layout(lab_layout(WIDOWX, 0, 0), 0.25)
-    motion = lab_episode(layout, 0)
-    render = render_lab_episode(layout, motion, ORIGINAL_OBJECTS[WIDOWX])
-    episode = dataclasses.replace(motion, cameras={n: ArrayFrames(f) for n, f in render.frames.items()})
-    backgrounds = {n: np.ascontiguousarray(np.broadcast_to(b, render.frames[n].shape))
-                   for n, b in render.background.items()}  # fmt: skip
-    return layout, episode, render.frames, backgrounds
+    return lab_widowx(0.25, 0)
 
 
 def angle_deg(light: LightEstimate, truth_m: tuple[float, float, float]) -> float:

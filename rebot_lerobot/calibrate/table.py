@@ -31,7 +31,6 @@ fingertip rule: 5.3 mm); the shared Bridge episodes keep the rule (soft objects,
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
 import warnings
 from dataclasses import dataclass
@@ -45,7 +44,7 @@ from rebot_lerobot.calibrate.evidence import interpolate_rows
 from rebot_lerobot.calibrate.silhouette import render_robot_masks
 from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.episode import Episode
-from rebot_lerobot.paths import content_key, episode_folder, write_json_atomic
+from rebot_lerobot.paths import content_key, episode_folder, read_cached, write_json_atomic
 from rebot_lerobot.replay.env import ReplayPlan
 from rebot_lerobot.replay.table import fingertip_bottom_z
 from rebot_lerobot.timing import stage
@@ -508,11 +507,9 @@ def episode_table(
     path = None
     if cache_dir is not None:
         path = _cache_path(cache_dir, episode, real, backgrounds, cameras, plan, config)
-        if path.is_file():
-            try:
-                return TableEstimate.from_json(json.loads(path.read_text()))
-            except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError):
-                pass  # a damaged entry is fitted again
+        cached = read_cached(path, TableEstimate.from_json)
+        if cached is not None:
+            return cached
     # Triangulation needs each camera to a fraction of a centimetre: a camera 2 cm off moves the point with
     # it, and a fit through two such cameras can still agree with itself (lab Panda: 18-20 mm low).
     precise = {name: c for name, c in cameras.items() if precise_enough(c)}

@@ -30,7 +30,7 @@ from rebot_lerobot.calibrate.layer_lighting import fit_layer_lighting
 from rebot_lerobot.calibrate.light import LightEstimate, LightFitConfig, ShadowEvidence, fit_light
 from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.episode import Episode
-from rebot_lerobot.paths import content_key, episode_folder, write_json_atomic
+from rebot_lerobot.paths import content_key, episode_folder, read_cached, write_json_atomic
 from rebot_lerobot.replay.env import ReplayEnv, ReplayPlan
 from rebot_lerobot.synth.composite import CastShadow
 from rebot_lerobot.timing import stage
@@ -105,7 +105,7 @@ def episode_light(
     path = None
     if cache_dir is not None:
         path = _cache_path(cache_dir, episode, real, backgrounds, cameras, picked, tracking, max_visual_faces, config)
-        cached = _read(path)
+        cached = read_cached(path, LightEstimate.from_json)
         if cached is not None:
             return cached
     env = ReplayEnv(episode, object=None, cameras=cameras, tracking=tracking, obs_mode="state", plan=plan,
@@ -157,15 +157,6 @@ def _cache_path(
     }
     pixels = [a for name in sorted(cameras) for a in (real[name][picked[name]], backgrounds[name][picked[name]])]
     return Path(root) / episode_folder(episode.episode_id) / f"{content_key(meta, [episode.state, *pixels])}.json"
-
-
-def _read(path: Path) -> LightEstimate | None:
-    if not path.is_file():
-        return None
-    try:
-        return LightEstimate.from_json(json.loads(path.read_text()))
-    except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError):
-        return None  # a damaged entry is fitted again
 
 
 SHADOW_MARGIN_FRACTION = 0.01
