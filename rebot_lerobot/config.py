@@ -38,6 +38,16 @@ def option(default: object = None, help: str = "", **cli: object) -> object:
     return field(default=default, metadata={"help": help, **cli})
 
 
+OUTPUT_FIELDS = (
+    "source", "preset", "objects", "containers", "per_episode", "episodes", "seed", "tracking", "background",
+    "calibration", "init_cameras", "scenes", "allow_guess_cameras", "keep_uncomposited", "shadow_strength", "light",
+    "table", "appearance_match", "layer_mesh_faces", "vcodec", "crf",
+)  # fmt: skip
+"""The :class:`SynthConfig` fields that change what a run writes (its frames, episodes or cameras): a resumed
+run must have the same values, or its shards would mix two outputs. The others (workers, executor, paths,
+report, push) change where and how fast, not what."""
+
+
 @dataclass
 class SynthConfig:
     """Everything a synthesis run needs; ``python -m rebot_lerobot.push`` fills it from flags or a file.
@@ -204,6 +214,4 @@ class SynthConfig:
 
     def run_info(self) -> dict[str, object]:
         """What defines the run's output (resume refuses a staging folder made with other values)."""
-        keys = ("source", "objects", "containers", "per_episode", "episodes", "seed", "tracking", "background",
-                "calibration", "init_cameras", "scenes", "allow_guess_cameras")  # fmt: skip
-        return {k: getattr(self, k) for k in keys}
+        return {k: getattr(self, k) for k in OUTPUT_FIELDS}

@@ -14,6 +14,7 @@ from lerobot.datasets import LeRobotDataset
 from rebot_lerobot.calibrate.cameras import registration_inits, resolve_cameras
 from rebot_lerobot.calibrate.config import RegistrationConfig
 from rebot_lerobot.camera import CameraCalibration
+from rebot_lerobot.errors import SinkError
 from rebot_lerobot.pipeline import PipelineError, SynthConfig, run
 from rebot_lerobot.push import main as push_main
 from rebot_lerobot.sinks.lerobot import is_lerobot_dataset, read_provenance, staging_dir_for
@@ -176,6 +177,10 @@ def test_interrupted_run_leaves_no_dataset_and_resume_matches(sample: Path, tmp_
     with pytest.raises(KeyboardInterrupt):
         run(config(sample, out, background="none"), progress=False, on_episode=interrupt)
     assert not out.exists() and not is_lerobot_dataset(out) and staging_dir_for(out).exists()
+    # Another table or shadow would mix two outputs in one dataset: refused, naming them, the shard kept.
+    with pytest.raises(SinkError, match=r"shadow_strength: 0\.25 -> 0\.5; table: 'video' -> 'gripper'"):
+        run(config(sample, out, background="none", mode="resume", table="gripper", shadow_strength=0.5),
+            progress=False)  # fmt: skip
     summary = run(config(sample, out, background="none", mode="resume"), progress=False)
     assert summary.resumed == 1 and summary.synthesized == 1
     assert episode_table(out) == episode_table(reference)

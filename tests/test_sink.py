@@ -134,8 +134,10 @@ def test_resume_refuses_a_different_run(bridge_samples: Path, tmp_path: Path) ->
     out = tmp_path / "ds"
     sink = LeRobotSink(out, video=FAST, run_info={"source": "a"})
     sink.write(SamplesSource(bridge_samples).load(0), 0)
-    with pytest.raises(SinkError, match="different run"):
+    with pytest.raises(SinkError, match="different run \\(source: 'a' -> 'b'\\)"):
         LeRobotSink(out, mode="resume", run_info={"source": "b"})
+    with pytest.raises(SinkError, match="table: 'not recorded' -> 'gripper'"):
+        LeRobotSink(out, mode="resume", run_info={"source": "a", "table": "gripper"})
 
 
 def _can_mount_tmpfs() -> bool:

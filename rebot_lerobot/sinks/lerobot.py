@@ -310,10 +310,19 @@ class LeRobotSink:
                         raise SinkError(
                             f"{self.staging} was started for repo id {self.spec.repo_id!r}, not {self.repo_id!r}"
                         )
-                    if self.run_info and data.get("run", {}) != self.run_info:
+                    started = data.get("run", {})
+                    if self.run_info and started != self.run_info:
+                        differing = sorted(
+                            k for k in {*started, *self.run_info}
+                            if k not in started or k not in self.run_info or started[k] != self.run_info[k]
+                        )  # fmt: skip
+                        changes = "; ".join(
+                            f"{k}: {started.get(k, 'not recorded')!r} -> {self.run_info.get(k, 'not given')!r}"
+                            for k in differing
+                        )
                         raise SinkError(
-                            f"{self.staging} was started by a different run ({data.get('run')}); "
-                            f"this run is {self.run_info}. Use --overwrite to start over."
+                            f"{self.staging} was started by a different run ({changes}). Resume with the same "
+                            "options, or use --overwrite to start over."
                         )
         try:
             self.shards_dir.mkdir(parents=True, exist_ok=True)
