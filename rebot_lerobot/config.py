@@ -41,7 +41,7 @@ def option(default: object = None, help: str = "", **cli: object) -> object:
 OUTPUT_FIELDS = (
     "source", "preset", "objects", "containers", "per_episode", "episodes", "seed", "tracking", "background",
     "calibration", "init_cameras", "scenes", "allow_guess_cameras", "keep_uncomposited", "shadow_strength", "light",
-    "table", "appearance_match", "layer_mesh_faces", "vcodec", "crf",
+    "table", "appearance_match", "layer_mesh_faces", "vcodec", "crf", "gop",
 )  # fmt: skip
 """The :class:`SynthConfig` fields that change what a run writes (its frames, episodes or cameras): a resumed
 run must have the same values, or its shards would mix two outputs. The others (workers, executor, paths,
@@ -138,6 +138,11 @@ class SynthConfig:
     )  # fmt: skip
     vcodec: str = option("libsvtav1", help="video codec (default libsvtav1)")
     crf: int | None = option(help="video quality (default: lerobot's, lower for small frames)")
+    gop: int = option(
+        2, help="keyframe interval, frames (default 2, lerobot's: cheap random access in training); larger "
+        "halves the files and holds static pixels still (the lab's flicker 2.05x -> 0.52x the source's at 8) "
+        "but a random frame decodes 30-60%% slower",
+    )  # fmt: skip
 
     def __post_init__(self) -> None:
         if isinstance(self.objects, str):
@@ -150,6 +155,8 @@ class SynthConfig:
             raise PipelineError(f"per_episode must be >= 1, got {self.per_episode}")
         if self.workers < 1:
             raise PipelineError(f"workers must be >= 1, got {self.workers}")
+        if self.gop < 1:
+            raise PipelineError(f"gop (keyframe interval) must be >= 1 frame, got {self.gop}")
         if self.layer_mesh_faces < 0 or 0 < self.layer_mesh_faces < 100:
             raise PipelineError(f"layer_mesh_faces must be 0 (off) or >= 100, got {self.layer_mesh_faces}")
         if self.executor not in EXECUTORS:

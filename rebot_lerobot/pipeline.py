@@ -291,7 +291,7 @@ class OpenEpisodeContext:
     def __call__(self) -> EpisodeContext:
         config = self.config
         sink = LeRobotSink(config.out, repo_id=config.repo_id, mode="resume", run_info=config.run_info(),
-                           video=VideoSettings(config.vcodec, config.crf),
+                           video=VideoSettings(config.vcodec, config.crf, config.gop),
                            staging_root=config.staging_root)  # fmt: skip
         return EpisodeContext(config, open_source(config.source, preset=config.preset), sink, self.scenes,
                               self.report_dir)  # fmt: skip
@@ -391,7 +391,7 @@ def run(
     source = open_source(config.source, preset=config.preset, episodes=parse_episode_selection(config.episodes))
     indices = source.episode_indices()
     sink = LeRobotSink(config.out, repo_id=config.repo_id, mode=config.mode,  # type: ignore[arg-type]
-                       video=VideoSettings(config.vcodec, config.crf), run_info=config.run_info(),
+                       video=VideoSettings(config.vcodec, config.crf, config.gop), run_info=config.run_info(),
                        staging_root=config.staging_root)  # fmt: skip
     summary = RunSummary(out=sink.out, staging=sink.staging)
     if sink.already_complete:

@@ -263,3 +263,20 @@ def test_an_interrupted_shard_leaves_nothing(bridge_samples: Path, tmp_path: Pat
     with sink.shard(0) as shard:
         shard.add(source.load(0), 0)
     assert sink.finished_orders() == [0]
+
+
+def _keyframe_positions(video: Path) -> list[int]:
+    import av
+
+    with av.open(str(video)) as container:
+        return [i for i, packet in enumerate(container.demux(video=0)) if packet.size and packet.is_keyframe]
+
+
+@pytest.mark.parametrize("gop", [2, 5])
+def test_the_keyframe_interval_reaches_the_video(bridge_samples: Path, tmp_path: Path, gop: int) -> None:
+    sink = LeRobotSink(tmp_path / "ds", video=VideoSettings(vcodec="h264", crf=18, gop=gop))
+    sink.write(SamplesSource(bridge_samples).load(0), 0)
+    sink.finalize()
+    (video,) = (tmp_path / "ds" / "videos").rglob("*.mp4")
+    keyframes = _keyframe_positions(video)
+    assert len(keyframes) > 2 and set(np.diff(keyframes)) == {gop}
