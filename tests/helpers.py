@@ -71,21 +71,24 @@ def psnr(a: np.ndarray, b: np.ndarray) -> float:
 def lab_widowx(scale: float, episode_index: int) -> tuple[object, object, dict[str, np.ndarray], dict[str, np.ndarray]]:
     """A WidowX lab scene 0 episode rendered at ``scale`` of 640x480: its layout, episode (frames with the key
     light's shadows), frames and the true robot-free, object-free background of every frame."""
+    from rebot_lerobot.labscene import WIDOWX
+
+    return lab_scene_episode(WIDOWX, 0, scale, episode_index)
+
+
+def lab_scene_episode(
+    robot_type: str, scene: int, scale: float, episode_index: int
+) -> tuple[object, object, dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """A lab scene's episode (``rebot_lerobot.labscene``, seed 0) rendered at ``scale`` of the robot's size: its
+    layout, episode, frames and the true robot-free, object-free background of every frame, per camera."""
     import dataclasses
 
     from rebot_lerobot.frames import ArrayFrames
-    from rebot_lerobot.labscene import (
-        ORIGINAL_OBJECTS,
-        WIDOWX,
-        lab_episode,
-        lab_layout,
-        render_lab_episode,
-        scaled_layout,
-    )
+    from rebot_lerobot.labscene import ORIGINAL_OBJECTS, lab_episode, lab_layout, render_lab_episode, scaled_layout
 
-    layout = scaled_layout(lab_layout(WIDOWX, 0, 0), scale)
+    layout = scaled_layout(lab_layout(robot_type, scene, 0), scale)
     motion = lab_episode(layout, episode_index)
-    render = render_lab_episode(layout, motion, ORIGINAL_OBJECTS[WIDOWX])
+    render = render_lab_episode(layout, motion, ORIGINAL_OBJECTS[robot_type])
     episode = dataclasses.replace(motion, cameras={n: ArrayFrames(f) for n, f in render.frames.items()})
     backgrounds = {n: np.ascontiguousarray(np.broadcast_to(b, render.frames[n].shape))
                    for n, b in render.background.items()}  # fmt: skip

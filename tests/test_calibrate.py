@@ -432,3 +432,28 @@ def test_cli_init_auto_starts_from_the_datasets_own_calibration(synthetic: dict[
     assert initial_camera(calibrated, None, "auto") is own
     assert initial_camera(calibrated, "image_0", "auto") is own
     assert initial_camera(calibrated, None, "search") == "search"
+
+
+def test_a_white_panda_from_a_given_camera_is_found_by_its_colour_too() -> None:
+    """The lab Panda (white links on a light table) from its 2-3 cm / 1.5-2.5 degree start: the moving
+    foreground misses its slow white links, GrabCut around the close twin finds them (the colour
+    refinement is on for the Panda only from a given camera, not after a global search or from a guess)."""
+    from rebot_lerobot.calibrate.config import refines
+    from rebot_lerobot.labscene import PANDA
+    from rebot_lerobot.twin.robots import RobotError
+    from tests.helpers import lab_scene_episode
+
+    config = RegistrationConfig()
+    assert refines(config, PANDA, given_start=True) and not refines(config, PANDA, given_start=False)
+    assert refines(config, "widowx_250s", given_start=False)
+    try:
+        layout, episode, _, _ = lab_scene_episode(PANDA, 1, 0.5, 0)  # 160x96: the lab's render costs ~30 s
+    except RobotError as exc:  # no ../shared/menagerie and no internet for the Panda model
+        pytest.skip(f"robot model not available: {exc}")
+    camera = "exterior_1_left"
+    start, truth = layout.initial_cameras[camera], layout.cameras[camera]
+    result = register(episode, camera, init=start, config=dataclasses.replace(config, view_search=None))
+    position_m, rotation_deg, _ = pose_error(result.calibration, truth)
+    assert pose_error(start, truth)[0] > 0.02
+    assert result.confident and result.silhouette_iou > 0.85
+    assert position_m < 0.01 and rotation_deg < 1.0

@@ -51,7 +51,7 @@ def test_a_start_keeps_the_regions_it_was_judged_by(setup: tuple[dict[str, objec
     """Refreshing the regions with another camera replaces the arrays; a Start still holds its own."""
     synthetic, twin = setup
     fit = _fit(synthetic, twin)
-    fit.set_initial(synthetic["truth"], fit_aspect=False)
+    fit.set_initial(synthetic["truth"], fit_aspect=False, given=True)
     start = Start.now("start", fit.model, np.zeros(8), False, fit.data)
     kept = [(raw.copy(), region.copy()) for raw, region in start.region_state]
     moved = np.array([0.0, 0.0, 0.0, 0.08, -0.05, 0.0, 0.0, 0.0])  # 8 cm sideways: another twin, other regions
@@ -69,14 +69,14 @@ def test_pnp_of_the_tracked_gripper_moves_a_perturbed_camera_towards_the_truth(
     fit = _fit(synthetic, twin)
     for seed in (1, 2, 4):
         start = perturbed_camera(truth, 0.02, 2.0, np.random.default_rng(seed))
-        fit.set_initial(start, fit_aspect=False)
+        fit.set_initial(start, fit_aspect=False, given=True)
         x, trusted, used = fit.track_and_pnp(np.zeros(8))
         assert trusted and used  # the video is the twin's: one camera explains the track to a pixel
         before, after = pose_error(start, truth)[0], pose_error(fit.model.calibration(x), truth)[0]
         assert after < 0.75 * before, (seed, before, after)
     # With the focal held, PnP moves the pose only.
     held = LocalFit(fit.data, "image_0", twin, dataclasses.replace(CONFIG, fit_focal=False), lambda message: None)
-    held.set_initial(start, fit_aspect=False)
+    held.set_initial(start, fit_aspect=False, given=True)
     x_held, _, _ = held.track_and_pnp(np.zeros(8))
     assert x_held[6] == 0.0 and np.abs(x_held[:6]).max() > 0
 
@@ -88,7 +88,7 @@ def test_a_camera_refreshed_again_reuses_its_region(setup: tuple[dict[str, objec
 
     synthetic, twin = setup
     fit = _fit(synthetic, twin)
-    fit.set_initial(synthetic["truth"], fit_aspect=False)
+    fit.set_initial(synthetic["truth"], fit_aspect=False, given=True)
     first = fit.data[0].region_raw.copy()
     moved = np.array([0.0, 0.0, 0.0, 0.08, -0.05, 0.0, 0.0, 0.0])
     fit.refresh(moved, 0.0)

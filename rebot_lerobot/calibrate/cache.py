@@ -13,7 +13,7 @@ from rebot_lerobot.camera import CameraCalibration, CameraError
 from rebot_lerobot.episode import Episode
 from rebot_lerobot.paths import episode_folder, safe_component, write_json_atomic
 
-CACHE_VERSION = 4
+CACHE_VERSION = 5
 """Bumped when results change in ways the parameters do not capture."""
 
 

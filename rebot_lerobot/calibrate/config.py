@@ -22,8 +22,18 @@ ROBOT_REGION_DESCRIPTION = (
 )
 
 REFINE_ROBOTS = ("widowx_250s",)
-"""Robots whose real region is refined by colour by default (see ``RegistrationConfig.refine_region``).
-On the shared DROID episodes it made IoU worse: ep0 exterior_1 0.36 -> 0.19, ep5 exterior_2 0.70 -> 0.45."""
+"""Robots whose real region is refined by colour by default whatever the start (see
+``RegistrationConfig.refine_region``): the black WidowX stands out from every table."""
+
+REFINE_FROM_GIVEN_ROBOTS = ("franka_panda_robotiq_2f85",)
+"""Robots whose real region is refined by colour by default only when the fit starts from a camera that was
+given (the dataset's extrinsics, ``--init``, ``--init-cameras``), not from a global search or a generic guess.
+The moving foreground misses the white Panda's big slow links on a light table; GrabCut in the band around a
+twin that is already close finds them: the lab Panda's four cameras (``benchmarks/fidelity.py``'s scenes, starts
+2-3 cm and 1.5-2.5 degrees off) went from IoU 0.33, none confident, 1.2-2.6 cm / 1.2-2.8 degrees from the truth
+to IoU 0.92-0.95, all confident, 0.15-0.5 cm / 0.11-0.44 degrees. Around a twin that is far off (a global search
+on the shared DROID episodes, which carry no extrinsics) it follows the wrong twin: ep0 exterior_1 IoU 0.36 ->
+0.19, ep5 exterior_2 0.70 -> 0.45 when it was tried there."""
 
 KNOWN_INTRINSICS_ROBOTS = ("franka_panda_robotiq_2f85",)
 """Robots whose datasets' cameras have known intrinsics, so the focal length is held by default
@@ -77,7 +87,8 @@ class RegistrationConfig:
         refine_region: Refine the real region by colour
             (:func:`~rebot_lerobot.calibrate.track.refine_robot_region`) at the finest level and before
             the quality figures; None = for robots with a distinctive colour only
-            (:data:`REFINE_ROBOTS`: the black WidowX; the white-and-black Panda on white tables is not).
+            (:data:`REFINE_ROBOTS`: the black WidowX, always; :data:`REFINE_FROM_GIVEN_ROBOTS`: the white
+            Panda, when the fit starts from a given camera).
         refine_band_fraction: Half width of that refinement's band around the twin (diagonal fraction).
         refine_iterations: GrabCut iterations of that refinement (with 2 instead of 4, the four shared
             Bridge episodes' IoU within 0.003 and reprojection within 0.3 px, ``benchmarks/registration.py``).
@@ -207,9 +218,12 @@ class Registration:
         }
 
 
-def refines(config: RegistrationConfig, robot_type: str) -> bool:
-    """Whether the real region is refined by colour: ``config.refine_region``, else :data:`REFINE_ROBOTS`."""
-    return config.refine_region if config.refine_region is not None else robot_type in REFINE_ROBOTS
+def refines(config: RegistrationConfig, robot_type: str, given_start: bool) -> bool:
+    """Whether the real region is refined by colour: ``config.refine_region``, else :data:`REFINE_ROBOTS`, or
+    :data:`REFINE_FROM_GIVEN_ROBOTS` where the fit started from a given camera (``given_start``)."""
+    if config.refine_region is not None:
+        return config.refine_region
+    return robot_type in REFINE_ROBOTS or (given_start and robot_type in REFINE_FROM_GIVEN_ROBOTS)
 
 
 FOCAL_CHOICES: dict[str, bool | None] = {"auto": None, "fit": True, "hold": False}

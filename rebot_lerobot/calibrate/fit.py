@@ -75,6 +75,7 @@ from rebot_lerobot.calibrate.view_search import view_search
 from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.episode import Episode
 from rebot_lerobot.timing import stage
+from rebot_lerobot.twin.camera import is_guess
 
 
 def default_static_camera(episode: Episode) -> str | None:
@@ -217,7 +218,7 @@ def evaluate(
         shift = float(calibration.extra.get("time_offset_frames", 0.0) or 0.0)
         return measure_quality(
             data, camera, twin, CameraModel(calibration), np.zeros(NUM_PARAMS), shift, calibration, "given",
-            ["evaluate"], config, say,
+            ["evaluate"], config, say, given_start=not is_guess(calibration),
         )  # fmt: skip
 
     return _cached_run(episodes, camera, {"evaluate": calibration.to_json()}, config, cache_dir, log, work)
@@ -234,6 +235,7 @@ def _register(
     fit = LocalFit(episode_data(episodes, camera, config, twin, say), camera, twin, config, say)
     data, robot_type = fit.data, twin.robot_type
     initial, init_label = resolve_init(init, robot_type, fit.width, fit.height)
+    searched = initial is None
     base_method = ["silhouette"]
     if initial is None:
         say("no initial camera: global search")
@@ -256,7 +258,11 @@ def _register(
         )
         base_method.insert(0, "global_search")
     initial.extra.setdefault("preset", init_label)
-    fit.set_initial(initial, config.fit_aspect if config.fit_aspect is not None else init_label == "search")
+    fit.set_initial(
+        initial,
+        config.fit_aspect if config.fit_aspect is not None else init_label == "search",
+        given=not searched and not is_guess(initial),
+    )
 
     # Gripper tracking + PnP from the initial camera and from the view search's best.
     found = None

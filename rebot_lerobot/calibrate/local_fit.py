@@ -93,11 +93,14 @@ class LocalFit:
         self.fit_focal = config.fit_focal if config.fit_focal is not None else not held
         self.model: CameraModel | None = None
         self.free = POSE_FOCAL.copy()
+        self.given_start = False  # whether the initial camera was given (see config.refines)
         self.regions: list[np.ndarray] = []  # the loss frames' real regions, as last refreshed
 
-    def set_initial(self, initial: CameraCalibration, fit_aspect: bool) -> None:
+    def set_initial(self, initial: CameraCalibration, fit_aspect: bool, given: bool) -> None:
         """Start from ``initial``: the free parameters (pose, focal unless held, aspect where asked) and the
-        regions refreshed with its twin."""
+        regions refreshed with its twin; ``given``: it was given (a calibration, not a search's or a generic
+        guess), so a twin near the real robot may shape the region (:func:`~rebot_lerobot.calibrate.config.refines`)."""
+        self.given_start = given
         self.free = ALL.copy() if fit_aspect else POSE_FOCAL.copy()
         if not self.fit_focal:
             self.free[6:] = False
@@ -130,7 +133,7 @@ class LocalFit:
             masks = rasterize(posed, K, T, self.width, self.height)
             update_region(d, masks, self.robot_type, self.config)
             region = d.region[f]
-            if refine and refines(self.config, self.robot_type):
+            if refine and refines(self.config, self.robot_type, self.given_start):
                 region = refine_robot_region(
                     d.video[f],
                     region,
@@ -294,5 +297,16 @@ class LocalFit:
                     method.append("focal_scan")
                     say(f"focal scan kept: IoU {1 - value:.3f}")
         return measure_quality(
-            self.data, self.camera, self.twin, self.model, x, shift, initial, init_label, method, config, say
+            self.data,
+            self.camera,
+            self.twin,
+            self.model,
+            x,
+            shift,
+            initial,
+            init_label,
+            method,
+            config,
+            say,
+            given_start=self.given_start,
         )

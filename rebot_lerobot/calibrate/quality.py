@@ -43,10 +43,12 @@ def measure_quality(
     method: list[str],
     config: RegistrationConfig,
     say: Callable[[str], None],
+    given_start: bool,
 ) -> Registration:
     """Exact quality figures of the final camera, and of the initial one against the same evidence.
 
-    The real region is the gated foreground's components near the *final* twin; the initial camera is
+    The real region is the gated foreground's components near the *final* twin (refined by colour where
+    :func:`~rebot_lerobot.calibrate.config.refines` says, ``given_start`` as there); the initial camera is
     scored against that same region and the same tracked gripper (tip offset and time offset 0).
     """
     calibration = model.calibration(x)
@@ -72,7 +74,7 @@ def measure_quality(
         scene.close()
     for d, masks in zip(data, twin_masks, strict=True):
         update_region(d, masks, robot_type, config)
-        if refines(config, robot_type):
+        if refines(config, robot_type, given_start):
             d.region = refine_robot_region(
                 d.video, d.region, masks, robot_type, config.refine_band_fraction, config.refine_iterations
             )
