@@ -25,7 +25,7 @@ cameras precise enough to triangulate with are used (:func:`precise_enough`); ot
 
 Measured (README, "Replay in the digital twin"): lab WidowX episodes 0.4-1.2 mm from the true table (the
 fingertip rule: 5.3 mm); the shared Bridge episodes keep the rule (soft objects, a registration good to
-3.5-6 px).
+3.5-6 px). Used only for the robots of :data:`VIDEO_TABLE_ROBOTS`.
 """
 
 from __future__ import annotations
@@ -54,6 +54,13 @@ logger = logging.getLogger(__name__)
 
 CACHE_VERSION = 1
 """Bumped when results change in ways the inputs and options do not capture."""
+
+VIDEO_TABLE_ROBOTS = ("widowx_250s",)
+"""Robots whose table is measured from the video; the others keep the fingertip rule. The lab Panda's estimate
+passed every gate yet lay 27 mm below the true table with the TRUE cameras and backgrounds (scene 0 episode 1,
+320x192, both cameras; -26 / -29 mm with the registered ones on episodes 1 and 2, where the rule is 17.6 mm
+high; the cube's lowest pixel drawn on its frames sits on its base, ad-hoc ``/tmp/s17/panda_table.py``). Why is
+not known yet; until it is, the rule's known bias beats an unknown one."""
 
 
 @dataclass(frozen=True)
@@ -504,6 +511,10 @@ def episode_table(
         config: Thresholds.
     """
     config = config or TableFitConfig()
+    if episode.robot_type not in VIDEO_TABLE_ROBOTS:
+        reason = f"the table is not measured from the video for {episode.robot_type} (VIDEO_TABLE_ROBOTS)"
+        logger.info("%s: table height from the fingertips (%s)", episode.episode_id, reason)
+        return TableEstimate(None, float("nan"), float("nan"), 0, 0, float("nan"), reason)
     path = None
     if cache_dir is not None:
         path = _cache_path(cache_dir, episode, real, backgrounds, cameras, plan, config)
