@@ -31,8 +31,8 @@ REFINE_FROM_GIVEN_ROBOTS = ("franka_panda_robotiq_2f85",)
 given (the dataset's extrinsics, ``--init``, ``--init-cameras``), not from a global search or a generic guess.
 The moving foreground misses the white Panda's big slow links on a light table; GrabCut in the band around a
 twin that is already close finds them: the lab Panda's four cameras (``benchmarks/fidelity.py``'s scenes, starts
-2-3 cm and 1.5-2.5 degrees off) went from IoU 0.33, none confident, 1.2-2.6 cm / 1.2-2.8 degrees from the truth
-to IoU 0.92-0.95, all confident, 0.15-0.5 cm / 0.11-0.44 degrees. Around a twin that is far off (a global search
+2-3 cm and 1.5-2.5 degrees off) went from IoU 0.22-0.34, none confident, 1.2-2.6 cm / 1.2-2.8 degrees from the
+truth to IoU 0.92-0.95, all confident, 0.15-0.5 cm / 0.11-0.44 degrees. Around a twin that is far off (a global search
 on the shared DROID episodes, which carry no extrinsics) it follows the wrong twin: ep0 exterior_1 IoU 0.36 ->
 0.19, ep5 exterior_2 0.70 -> 0.45 when it was tried there."""
 
