@@ -153,7 +153,8 @@ def process_episode(
         if config.light == "fit":  # a shadow is seen against a clean background
             faces = config.layer_mesh_faces or None
             light = episode_light(episode, real, {n: b.background for n, b in removed.items()}, cameras, plan,
-                                  config.tracking, faces, config.cache_root / "lights")  # fmt: skip
+                                  config.tracking, faces, config.cache_root / "lights",
+                                  removed={n: b.masks for n, b in removed.items()})  # fmt: skip
             if light.position_m is not None:  # then the real robot's shadow goes too, where the light casts it
                 found = light
                 lengths = {name: len(frames) for name, frames in real.items()}

@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from rebot_lerobot.calibrate.light import CameraShade, LightEstimate, LightFitConfig, ShadowEvidence
+from rebot_lerobot.calibrate.light import CameraShade, LightEstimate, LightFitConfig, ShadowEvidence, shadow_reference
 from rebot_lerobot.episode import Episode
 from rebot_lerobot.frames import ArrayFrames
 from rebot_lerobot.labscene import ORIGINAL_OBJECTS, WIDOWX, lab_episode, lab_layout, render_lab_episode, scaled_layout
@@ -151,3 +151,25 @@ def test_the_real_robots_shadow_is_removed_from_the_background() -> None:
     # No light, no shadow
     no_light = dataclasses.replace(light, position_m=None)
     assert real_shadows(episode, {"image_0": len(frames["image_0"])}, cameras, plan, no_light) == {}
+
+
+def test_a_shadow_the_background_kept_is_darkening_against_the_reference() -> None:
+    rng = np.random.default_rng(0)
+    T, H, W = 10, 40, 60
+    scene = rng.integers(60, 200, size=(H, W, 3)).astype(np.uint8)
+    frames = np.repeat(scene[None], T, axis=0)
+    frames[:8, 10:20, 10:30] = (frames[:8, 10:20, 10:30] * 0.6).astype(np.uint8)  # shadowed in 8 of 10 frames
+    removed = np.zeros((T, H, W), dtype=bool)
+    removed[:, 25:35, 40:50] = True  # the robot, in every frame
+    removed[:9, 0:6, 0:6] = True  # a corner shown by one frame only
+    background = np.median(frames, axis=0).astype(np.uint8)  # the temporal fill keeps the shadow
+    backgrounds = np.repeat(background[None], T, axis=0)
+    reference = shadow_reference(frames, backgrounds, removed, margin_fraction=0.0)
+    assert reference.shape == frames.shape and reference.dtype == np.uint8
+    assert np.array_equal(reference[3, 12:18, 12:28], scene[12:18, 12:28])  # lit again: the shadow darkens
+    assert np.array_equal(reference[:, 25:35, 40:50], backgrounds[:, 25:35, 40:50])  # never shown: as given
+    assert np.array_equal(reference[:, 0:6, 0:6], backgrounds[:, 0:6, 0:6])  # shown once: too few to raise
+    assert np.array_equal(reference[:, 30:, :30], backgrounds[:, 30:, :30])  # unshadowed pixels unchanged
+    assert np.all(reference >= backgrounds)  # it only raises
+    with pytest.raises(ValueError, match="differ"):
+        shadow_reference(frames, backgrounds[:5], removed)

@@ -8,8 +8,9 @@ observed darkening over a few frames. The compositor then draws the new scene's 
 object) from that light, where the real robot's shadow was removed.
 
 Evidence per frame, at a working resolution: darkening ``d = 1 - Y(frame) / Y(background)`` (Rec. 601
-luma), kept where the background is not black, where the colour ratio is the same in every channel (a
-shadow scales colour; the original object, moved, does not) and outside the twin robot (dilated: the real
+luma; the background raised where the frames show a pixel brighter, :func:`shadow_reference`), kept where
+the background is not black, where the colour ratio is the same in every channel (a shadow scales colour;
+the original object, moved, does not) and outside the twin robot (dilated: the real
 robot itself is there). Model: ``d = strength * blur(coverage, softness)``; for a given light the best
 strength is a least-squares one and the score is the fraction of the darkening's energy the model
 explains, ``explained = (sum d p)^2 / (sum p^2 sum d^2)``. Search: a grid of directions at one distance,
@@ -230,6 +231,49 @@ def darkening_evidence(
         darkening.append(np.clip(1.0 - luma_ratio, 0.0, 1.0))
         valid.append(grey & ~out & (b @ LUMA > 13.0))
     return np.stack(darkening), np.stack(valid)
+
+
+def shadow_reference(
+    frames: np.ndarray,
+    backgrounds: np.ndarray,
+    removed: np.ndarray,
+    percentile: float = 90.0,
+    margin_fraction: float = 0.03,
+    min_frames: int = 3,
+) -> np.ndarray:
+    """Backgrounds ``(T, H, W, 3)`` uint8 to measure darkening against: each pixel raised to a bright
+    ``percentile`` of the real frames that show it (outside ``removed`` grown by ``margin_fraction`` of the
+    diagonal), where at least ``min_frames`` do.
+
+    A shadow only darkens, and the background stage's temporal fill keeps a shadow that lies on a pixel in
+    most of the frames that show it (a light nearly overhead keeps the arm's shadow under the arm): against
+    such a background that shadow is no darkening. The lab Panda's scene 0 (key light 76 degrees up): the
+    light fit explained 0.29 / 0.12 of the darkening against its inpainted backgrounds (no light), 0.69 / 0.57
+    against this reference (lights 1-4 cm from the true one, as against the true robot-free render, 0.95);
+    the shared Bridge episodes 0.03-0.06 -> 0.11-0.17, still no light (ad-hoc ``/tmp/s17/bright_ref.py``).
+
+    Args:
+        frames: ``(T, H, W, 3)`` uint8 real frames.
+        backgrounds: ``(T, H, W, 3)`` uint8 their backgrounds.
+        removed: ``(T, H, W)`` bool what the background stage removed (robot and original object).
+        percentile: Which of the frames that show a pixel it takes (0-100).
+        margin_fraction: Growth of ``removed`` (the real robot's rim and motion blur), a fraction of the diagonal.
+        min_frames: Frames that must show a pixel for it to be raised.
+    """
+    if frames.shape != backgrounds.shape or frames.shape[:3] != removed.shape:
+        raise ValueError(f"frames {frames.shape}, backgrounds {backgrounds.shape}, removed {removed.shape} differ")
+    T, H, W = removed.shape
+    radius = max(1, round(margin_fraction * float(np.hypot(W, H))))
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+    hidden = np.stack([cv2.dilate(m.astype(np.uint8), kernel) > 0 for m in removed])
+    shown = (~hidden).sum(axis=0)  # (H, W) frames that show each pixel
+    # Hidden samples sort first (-1 below every level): the k-th shown sample is at T - shown + k.
+    ordered = np.sort(np.where(hidden[..., None], np.int16(-1), frames.astype(np.int16)), axis=0)
+    rank = np.floor(percentile / 100.0 * np.maximum(shown - 1, 0)).astype(np.int64)
+    index = np.clip(T - shown + rank, 0, T - 1)[None, :, :, None]
+    bright = np.take_along_axis(ordered, np.broadcast_to(index, (1, H, W, 3)), axis=0)[0]
+    raised = np.maximum(backgrounds, np.clip(bright, 0, 255).astype(np.uint8)[None])
+    return np.where((shown >= min_frames)[None, :, :, None], raised, backgrounds)
 
 
 def workspace_sphere(scene: Scene, states: Sequence[mujoco.MjData], table_z_m: float) -> tuple[np.ndarray, float]:

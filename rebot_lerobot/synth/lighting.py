@@ -27,7 +27,7 @@ import numpy as np
 from rebot_lerobot.background.episode import RealShadow, masks_at_video_times
 from rebot_lerobot.background.masks import dilate_masks
 from rebot_lerobot.calibrate.layer_lighting import fit_layer_lighting
-from rebot_lerobot.calibrate.light import LightEstimate, LightFitConfig, ShadowEvidence, fit_light
+from rebot_lerobot.calibrate.light import LightEstimate, LightFitConfig, ShadowEvidence, fit_light, shadow_reference
 from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.episode import Episode
 from rebot_lerobot.paths import content_key, episode_folder, read_cached, write_json_atomic
@@ -85,6 +85,7 @@ def episode_light(
     max_visual_faces: int | None = 2000,
     cache_dir: Path | None = None,
     config: LightFitConfig | None = None,
+    removed: dict[str, np.ndarray] | None = None,
 ) -> LightEstimate:
     """The episode's key light, from the cache or fitted.
 
@@ -98,16 +99,23 @@ def episode_light(
         max_visual_faces: Visual mesh budget of the twin (as the variants render).
         cache_dir: Cache folder, or None.
         config: Fit options.
+        removed: Camera -> ``(T, H, W)`` bool what the background stage removed; given, the darkening is
+            measured against :func:`~rebot_lerobot.calibrate.light.shadow_reference` (a shadow the
+            background kept is darkening again), else against ``backgrounds``.
     """
     config = config or LightFitConfig()
     states_index = fit_states(len(episode.state), config.frames)
     picked = {name: [video_frame(int(s), cameras[name], len(real[name])) for s in states_index] for name in cameras}
     path = None
     if cache_dir is not None:
-        path = _cache_path(cache_dir, episode, real, backgrounds, cameras, picked, tracking, max_visual_faces, config)
+        path = _cache_path(cache_dir, episode, real, backgrounds, cameras, picked, tracking, max_visual_faces, config,
+                           removed)  # fmt: skip
         cached = read_cached(path, LightEstimate.from_json)
         if cached is not None:
             return cached
+    if removed is not None:
+        with stage("light fit"):
+            backgrounds = {name: shadow_reference(real[name], backgrounds[name], removed[name]) for name in cameras}
     env = ReplayEnv(episode, object=None, cameras=cameras, tracking=tracking, obs_mode="state", plan=plan,
                     max_visual_faces=max_visual_faces)  # fmt: skip
     wanted = set(int(s) for s in states_index)
@@ -145,7 +153,7 @@ def episode_light(
 def _cache_path(
     root: Path, episode: Episode, real: dict[str, np.ndarray], backgrounds: dict[str, np.ndarray],
     cameras: dict[str, CameraCalibration], picked: dict[str, list[int]], tracking: str,
-    max_visual_faces: int | None, config: LightFitConfig,
+    max_visual_faces: int | None, config: LightFitConfig, removed: dict[str, np.ndarray] | None,
 ) -> Path:  # fmt: skip
     meta = {
         "version": CACHE_VERSION,
@@ -154,8 +162,11 @@ def _cache_path(
         "tracking": tracking,
         "faces": max_visual_faces,
         "config": dataclasses.asdict(config),
+        "reference": removed is not None,
     }
     pixels = [a for name in sorted(cameras) for a in (real[name][picked[name]], backgrounds[name][picked[name]])]
+    if removed is not None:  # the reference reads every frame and what was removed from it
+        pixels += [a for name in sorted(cameras) for a in (real[name], removed[name])]
     return Path(root) / episode_folder(episode.episode_id) / f"{content_key(meta, [episode.state, *pixels])}.json"
 
 
