@@ -154,7 +154,7 @@ def process_episode(
             faces = config.layer_mesh_faces or None
             light = episode_light(episode, real, {n: b.background for n, b in removed.items()}, cameras, plan,
                                   config.tracking, faces, config.cache_root / "lights",
-                                  removed={n: b.masks for n, b in removed.items()})  # fmt: skip
+                                  shadow_reference_frames=True)  # fmt: skip
             if light.position_m is not None:  # then the real robot's shadow goes too, where the light casts it
                 found = light
                 lengths = {name: len(frames) for name, frames in real.items()}

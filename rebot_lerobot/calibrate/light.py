@@ -255,7 +255,7 @@ def shadow_reference(
     Args:
         frames: ``(T, H, W, 3)`` uint8 real frames.
         backgrounds: ``(T, H, W, 3)`` uint8 their backgrounds.
-        removed: ``(T, H, W)`` bool what the background stage removed (robot and original object).
+        removed: ``(T, H, W)`` bool pixels that do not show the background (the twin robot at each frame).
         percentile: Which of the frames that show a pixel it takes (0-100).
         margin_fraction: Growth of ``removed`` (the real robot's rim and motion blur), a fraction of the diagonal.
         min_frames: Frames that must show a pixel for it to be raised.

@@ -85,7 +85,7 @@ def episode_light(
     max_visual_faces: int | None = 2000,
     cache_dir: Path | None = None,
     config: LightFitConfig | None = None,
-    removed: dict[str, np.ndarray] | None = None,
+    shadow_reference_frames: bool = False,
 ) -> LightEstimate:
     """The episode's key light, from the cache or fitted.
 
@@ -99,9 +99,10 @@ def episode_light(
         max_visual_faces: Visual mesh budget of the twin (as the variants render).
         cache_dir: Cache folder, or None.
         config: Fit options.
-        removed: Camera -> ``(T, H, W)`` bool what the background stage removed; given, the darkening is
-            measured against :func:`~rebot_lerobot.calibrate.light.shadow_reference` (a shadow the
-            background kept is darkening again), else against ``backgrounds``.
+        shadow_reference_frames: Measure the darkening against
+            :func:`~rebot_lerobot.calibrate.light.shadow_reference` of the real frames (the twin robot at every
+            frame left out), so that a shadow the background kept is darkening again; else against
+            ``backgrounds`` as they are.
     """
     config = config or LightFitConfig()
     states_index = fit_states(len(episode.state), config.frames)
@@ -109,28 +110,35 @@ def episode_light(
     path = None
     if cache_dir is not None:
         path = _cache_path(cache_dir, episode, real, backgrounds, cameras, picked, tracking, max_visual_faces, config,
-                           removed)  # fmt: skip
+                           shadow_reference_frames)  # fmt: skip
         cached = read_cached(path, LightEstimate.from_json)
         if cached is not None:
             return cached
-    if removed is not None:
-        with stage("light fit"):
-            backgrounds = {name: shadow_reference(real[name], backgrounds[name], removed[name]) for name in cameras}
     env = ReplayEnv(episode, object=None, cameras=cameras, tracking=tracking, obs_mode="state", plan=plan,
                     max_visual_faces=max_visual_faces)  # fmt: skip
     wanted = set(int(s) for s in states_index)
     states: list[mujoco.MjData] = []
     masks: dict[str, list[np.ndarray]] = {name: [] for name in cameras}
+    every: dict[str, list[np.ndarray]] = {name: [] for name in cameras}  # the robot at every state
 
     def keep(t: int, observation: dict) -> None:
+        if t in wanted or shadow_reference_frames:
+            drawn = {name: env.scene.render(name, rgb=False)["robot_mask"] for name in cameras}
+            for name in cameras:
+                every[name].append(drawn[name])
         if t in wanted:
             states.append(copy.copy(env.scene.data))
             for name in cameras:
-                masks[name].append(env.scene.render(name, rgb=False)["robot_mask"])
+                masks[name].append(drawn[name])
 
     try:
         with stage("light fit"):
             env.replay(frame_callback=keep)
+            if shadow_reference_frames:
+                backgrounds = {name: shadow_reference(real[name], backgrounds[name],
+                                                      _at_video_frames(np.stack(every[name]), cameras[name],
+                                                                       len(real[name])))
+                               for name in cameras}  # fmt: skip
         evidence = {
             name: ShadowEvidence(real[name][picked[name]], backgrounds[name][picked[name]], np.stack(masks[name]))
             for name in cameras
@@ -150,10 +158,18 @@ def episode_light(
     return light
 
 
+def _at_video_frames(masks: np.ndarray, calibration: CameraCalibration, num_frames: int) -> np.ndarray:
+    """Twin masks ``(T, H, W)`` at state times as the ``num_frames`` video frames of the camera see them
+    (video frame ``t`` shows state ``t + time_offset_frames``: both neighbours)."""
+    shift = float(calibration.extra.get("time_offset_frames", 0.0) or 0.0)
+    index = np.clip(np.arange(num_frames), 0, len(masks) - 1)  # a video a frame longer or shorter
+    return masks_at_video_times(masks, shift)[index]
+
+
 def _cache_path(
     root: Path, episode: Episode, real: dict[str, np.ndarray], backgrounds: dict[str, np.ndarray],
     cameras: dict[str, CameraCalibration], picked: dict[str, list[int]], tracking: str,
-    max_visual_faces: int | None, config: LightFitConfig, removed: dict[str, np.ndarray] | None,
+    max_visual_faces: int | None, config: LightFitConfig, shadow_reference_frames: bool,
 ) -> Path:  # fmt: skip
     meta = {
         "version": CACHE_VERSION,
@@ -162,11 +178,11 @@ def _cache_path(
         "tracking": tracking,
         "faces": max_visual_faces,
         "config": dataclasses.asdict(config),
-        "reference": removed is not None,
+        "shadow_reference": shadow_reference_frames,
     }
     pixels = [a for name in sorted(cameras) for a in (real[name][picked[name]], backgrounds[name][picked[name]])]
-    if removed is not None:  # the reference reads every frame and what was removed from it
-        pixels += [a for name in sorted(cameras) for a in (real[name], removed[name])]
+    if shadow_reference_frames:  # the reference reads every frame and its background
+        pixels += [a for name in sorted(cameras) for a in (real[name], backgrounds[name])]
     return Path(root) / episode_folder(episode.episode_id) / f"{content_key(meta, [episode.state, *pixels])}.json"
 
 
@@ -251,6 +267,6 @@ def real_shadows(
         shift = float(calibration.extra.get("time_offset_frames", 0.0) or 0.0)
         index = np.clip(np.arange(num_frames[name]), 0, len(masks) - 1)  # a video a frame longer or shorter
         nearest = np.clip(index + round(shift), 0, len(masks) - 1)
-        out[name] = RealShadow(masks_at_video_times(dilate_masks(masks, radius), shift)[index],
+        out[name] = RealShadow(_at_video_frames(dilate_masks(masks, radius), calibration, num_frames[name]),
                                [shading[t] for t in nearest])  # fmt: skip
     return out
