@@ -248,9 +248,10 @@ def shadow_reference(
     A shadow only darkens, and the background stage's temporal fill keeps a shadow that lies on a pixel in
     most of the frames that show it (a light nearly overhead keeps the arm's shadow under the arm): against
     such a background that shadow is no darkening. The lab Panda's scene 0 (key light 76 degrees up): the
-    light fit explained 0.29 / 0.12 of the darkening against its inpainted backgrounds (no light), 0.69 / 0.57
-    against this reference (lights 1-4 cm from the true one, as against the true robot-free render, 0.95);
-    the shared Bridge episodes 0.03-0.06 -> 0.11-0.17, still no light (ad-hoc ``/tmp/s17/bright_ref.py``).
+    light fit explained 0.29 / 0.12 of the darkening against its inpainted backgrounds (no light), 0.64 / 0.50
+    against this reference with the twin robot left out (lights 1-4 cm from the true one; 0.95 against the true
+    robot-free render); the shared Bridge episodes 0.03-0.06 -> 0.10-0.17, still no light (ad-hoc
+    ``/tmp/s17/ref_check.py``).
 
     Args:
         frames: ``(T, H, W, 3)`` uint8 real frames.

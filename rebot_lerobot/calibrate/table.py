@@ -58,7 +58,7 @@ CACHE_VERSION = 1
 VIDEO_TABLE_ROBOTS = ("widowx_250s",)
 """Robots whose table is measured from the video; the others keep the fingertip rule. The lab Panda's estimate
 passed every gate yet lay 27 mm below the true table with the TRUE cameras and backgrounds (scene 0 episode 1,
-320x192, both cameras; -26 / -29 mm with the registered ones on episodes 1 and 2, where the rule is 17.6 mm
+320x192, both cameras; -29 / -26 mm with the registered ones on episodes 1 and 2, where the rule is 17.6 mm
 high; the cube's lowest pixel drawn on its frames sits on its base, ad-hoc ``/tmp/s17/panda_table.py``). Why is
 not known yet; until it is, the rule's known bias beats an unknown one."""
 

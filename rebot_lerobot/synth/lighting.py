@@ -119,17 +119,19 @@ def episode_light(
     wanted = set(int(s) for s in states_index)
     states: list[mujoco.MjData] = []
     masks: dict[str, list[np.ndarray]] = {name: [] for name in cameras}
-    every: dict[str, list[np.ndarray]] = {name: [] for name in cameras}  # the robot at every state
+    every: dict[str, list[np.ndarray]] = {name: [] for name in cameras}  # the robot at every state, if asked
 
     def keep(t: int, observation: dict) -> None:
-        if t in wanted or shadow_reference_frames:
-            drawn = {name: env.scene.render(name, rgb=False)["robot_mask"] for name in cameras}
-            for name in cameras:
-                every[name].append(drawn[name])
+        if t not in wanted and not shadow_reference_frames:
+            return
+        for name in cameras:
+            drawn = env.scene.render(name, rgb=False)["robot_mask"]
+            if shadow_reference_frames:
+                every[name].append(drawn)
+            if t in wanted:
+                masks[name].append(drawn)
         if t in wanted:
             states.append(copy.copy(env.scene.data))
-            for name in cameras:
-                masks[name].append(drawn[name])
 
     try:
         with stage("light fit"):
