@@ -11,8 +11,9 @@ tool, in subprocesses:
 2. **ReBot data**: ``python -m rebot_lerobot.push`` on them with ``--objects spoon,eggplant``
    (objects B and C), ``--per-episode K``, every demonstration declared one scene (``--scenes``; the
    camera is registered once, jointly, from the Bridge preset), the default inpainted background.
-3. **Three training sets, one budget** (``--steps``, ``--batch``, ``--size``, the ``from-scratch``
-   recipe, ACT, which is not language-conditioned: the image says which object to move):
+3. **Three training sets, one budget** (``--steps``, ``--batch``, ``--size``, ``--recipe``:
+   ``from-scratch``, ACT, or ``from-scratch-diffusion``, neither language-conditioned: the image says
+   which object to move):
    ``real-only`` (the demonstrations), ``real+rebot`` (the demonstrations mixed with all ReBot
    episodes, ``python -m policies.finetune --real``), ``oracle-B`` (``--demos`` oracle
    demonstrations of ``widowx_spoon_on_plate``, recorded with the same seeds: the upper bound a
@@ -30,7 +31,7 @@ nearly the same motion), then their absolute difference.
 
     MENAGERIE_ROOT=../shared/menagerie MUJOCO_GL=egl HF_HUB_OFFLINE=1 \\
         .venv/bin/python benchmarks/policy_value.py [--demos 40] [--variants 2] [--steps 5000]
-            [--batch 8] [--train-seeds 0 1] [--eval-episodes 50] [--size 160x120]
+            [--batch 8] [--recipe from-scratch] [--train-seeds 0 1] [--eval-episodes 50] [--size 160x120]
             [--work outputs/policy_value] [--strip docs/policy_value_strip.jpg]
 
 Prints a table and, last, one line of JSON with every figure.
@@ -78,6 +79,8 @@ class Budget:
         eval_seed: Seed of the first evaluation episode.
         curve_every: Also evaluate the checkpoints every this many steps on object B (a learning curve);
             ``None``: the final policy only.
+        recipe: The :mod:`policies.finetune` recipe every arm is trained with (``from-scratch``: ACT;
+            ``from-scratch-diffusion``: Diffusion Policy).
     """
 
     steps: int
@@ -88,6 +91,12 @@ class Budget:
     eval_episodes: int
     eval_seed: int
     curve_every: int | None = None
+    recipe: str = "from-scratch"
+
+    def run_name(self, arm: str, seed: int) -> str:
+        """The training run folder of ``arm`` and ``seed``: named by every training setting, so budgets share data."""
+        recipe = "" if self.recipe == "from-scratch" else f"_{self.recipe}"  # the first runs' names stay valid
+        return f"{arm}{recipe}_batch{self.batch}_steps{self.steps}_seed{seed}"
 
     def checkpoint_steps(self) -> list[int]:
         """The steps whose checkpoints are evaluated, the last one (``steps``) included."""
@@ -155,7 +164,7 @@ def checkpoint(run: Path, step: int) -> Path:
 
 def train(arm: str, seed: int, data: dict[str, Path], budget: Budget, work: Path) -> tuple[Path, float]:
     """Train ``arm`` with ``seed`` (skipped when its checkpoint exists); returns the run and its seconds."""
-    run = work / "train" / f"{arm}_batch{budget.batch}_steps{budget.steps}_seed{seed}"
+    run = work / "train" / budget.run_name(arm, seed)
     timing = run.with_name(run.name + "_seconds.txt")
     if all(checkpoint(run, step).is_dir() for step in budget.checkpoint_steps()) and timing.is_file():
         return run, float(timing.read_text())
@@ -166,7 +175,7 @@ def train(arm: str, seed: int, data: dict[str, Path], budget: Budget, work: Path
                "oracle-B": ["--dataset", str(data["oracle_b"])]}[arm]  # fmt: skip
     started = time.perf_counter()
     code = run_command(
-        [sys.executable, "-m", "policies.finetune", "from-scratch", *sources, "--output", str(run), "--",
+        [sys.executable, "-m", "policies.finetune", budget.recipe, *sources, "--output", str(run), "--",
          f"--steps={budget.steps}", f"--batch_size={budget.batch}", f"--seed={seed}",
          f"--save_freq={budget.curve_every or budget.steps}", f"--log_freq={max(1, budget.steps // 10)}"],
         run.with_name(run.name + "_log.txt"),
@@ -308,6 +317,10 @@ def main(argv: list[str] | None = None) -> int:
         "--steps", type=int, default=5000, help="training steps per arm and seed (default: about 1 h on 2 CPU cores)"
     )
     parser.add_argument("--batch", type=int, default=8, help="training batch size")
+    parser.add_argument(
+        "--recipe", choices=("from-scratch", "from-scratch-diffusion"), default="from-scratch",
+        help="policies.finetune recipe of every arm (ACT or Diffusion Policy, both without pretrained weights)",
+    )  # fmt: skip
     parser.add_argument("--train-seeds", type=int, nargs="+", default=[0, 1])
     parser.add_argument("--arms", nargs="+", choices=ARMS, default=list(ARMS), help="which arms to train (default all)")
     parser.add_argument("--eval-episodes", type=int, default=50, help="lerobot-eval episodes per policy and object")
@@ -322,7 +335,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     width, height = (int(v) for v in args.size.lower().split("x"))
     budget = Budget(args.steps, args.batch, width, height, tuple(args.train_seeds), args.eval_episodes,
-                    args.eval_seed, args.curve_every)  # fmt: skip
+                    args.eval_seed, args.curve_every, args.recipe)  # fmt: skip
     if args.fresh:
         shutil.rmtree(args.work, ignore_errors=True)
     args.work.mkdir(parents=True, exist_ok=True)

@@ -48,6 +48,13 @@ def test_learning_curve_checkpoints_end_at_the_last_step() -> None:
     assert budget(6000, None).checkpoint_steps() == [6000]
 
 
+def test_run_folders_are_named_by_every_training_setting() -> None:
+    act = policy_value.Budget(3000, 8, 128, 96, (0, 1), 50, 100_000)
+    assert act.run_name("oracle-B", 1) == "oracle-B_batch8_steps3000_seed1"  # the first runs' folders stay valid
+    diffusion = policy_value.Budget(3000, 8, 128, 96, (0,), 50, 100_000, recipe="from-scratch-diffusion")
+    assert diffusion.run_name("oracle-B", 1) == "oracle-B_from-scratch-diffusion_batch8_steps3000_seed1"
+
+
 def _arm(b_successes: int, a_successes: int, episodes: int = 50) -> dict:
     return {
         "B": policy_value.rates([{"successes": [i < b_successes for i in range(episodes)], "grasps": []}]),
