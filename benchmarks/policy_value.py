@@ -54,6 +54,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # sibling helpers, run as a script or with -m
 from commands import run_command
 
+from policies.recipes import RECIPES
 from rebot_lerobot.sinks.lerobot import is_lerobot_dataset, read_provenance
 
 TASK_A = "widowx_carrot_on_plate"
@@ -61,6 +62,8 @@ TASK_B = "widowx_spoon_on_plate"
 NEW_OBJECTS = "spoon,eggplant"
 """Objects B and C of the ReBot arm; B is the spoon of ``TASK_B``."""
 ARMS = ("real-only", "real+rebot", "oracle-B")
+FROM_SCRATCH_RECIPES = tuple(name for name, recipe in RECIPES.items() if "path" not in recipe.load()["policy"])
+"""The recipes that start from no pretrained policy (offline, on a CPU): ``--recipe``'s choices."""
 RECORDER_EXTRAS = ("calibration", "source_extra")
 """What the recorder writes into ``meta/rebot_episodes.jsonl`` that real data would not carry."""
 
@@ -318,7 +321,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--batch", type=int, default=8, help="training batch size")
     parser.add_argument(
-        "--recipe", choices=("from-scratch", "from-scratch-diffusion"), default="from-scratch",
+        "--recipe", choices=FROM_SCRATCH_RECIPES, default="from-scratch",
         help="policies.finetune recipe of every arm (ACT or Diffusion Policy, both without pretrained weights)",
     )  # fmt: skip
     parser.add_argument("--train-seeds", type=int, nargs="+", default=[0, 1])

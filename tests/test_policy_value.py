@@ -55,6 +55,11 @@ def test_run_folders_are_named_by_every_training_setting() -> None:
     assert diffusion.run_name("oracle-B", 1) == "oracle-B_from-scratch-diffusion_batch8_steps3000_seed1"
 
 
+def test_only_recipes_without_a_pretrained_policy_can_be_chosen() -> None:
+    assert {"from-scratch", "from-scratch-diffusion"} <= set(policy_value.FROM_SCRATCH_RECIPES)
+    assert not {"octo-style", "openvla-style"} & set(policy_value.FROM_SCRATCH_RECIPES)  # they need Hub weights
+
+
 def _arm(b_successes: int, a_successes: int, episodes: int = 50) -> dict:
     return {
         "B": policy_value.rates([{"successes": [i < b_successes for i in range(episodes)], "grasps": []}]),
