@@ -275,7 +275,8 @@ def test_a_start_that_ends_unconfident_falls_back_to_the_other(
         return ViewSearchResult(start=start, start_loss=0.5, candidates=[(0.1, wrong)], replaced_start=True)
 
     monkeypatch.setattr(fit_module, "view_search", misleading_search)
-    config = replace(FAST, trusted_track_px_fraction=0.0)
+    # The search first, as from a start that is not given (a given one is fitted first: next test).
+    config = replace(FAST, trusted_track_px_fraction=0.0, search_skip_cm=None)
     result = register(episode, "image_0", init="simplerenv_bridge", config=config, log=True)
     log = capsys.readouterr().out
     assert "continuing from the search" in log
@@ -283,6 +284,40 @@ def test_a_start_that_ends_unconfident_falls_back_to_the_other(
     position_m, rotation_deg, _ = pose_error(result.calibration, truth)
     assert result.confident and position_m < 0.01 and rotation_deg < 1.0, (position_m, rotation_deg)
     assert "view_search" not in result.calibration.extra["method"]
+
+
+def test_a_given_start_that_ends_confident_nearby_needs_no_view_search(
+    synthetic: dict[str, object], monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # The synthetic camera is the preset 2 cm / 1.5 degrees off: inside the basin, so the preset's own
+    # fit ends confident within 5 cm / 5 degrees of it and the wide search never runs. Held to 0.1 cm,
+    # the same fit is too far: the search runs, and the start's fit is reused, not repeated.
+    episode: Episode = synthetic["episode"]
+    truth: CameraCalibration = synthetic["truth"]
+    searches, fitted = [], []
+    real_search, real_fit = fit_module.view_search, fit_module.LocalFit.fit
+
+    def counted_search(*args: object, **kwargs: object) -> ViewSearchResult:
+        searches.append(args)
+        return real_search(*args, **kwargs)
+
+    def counted_fit(self: object, start: object, *args: object) -> object:
+        fitted.append(start.label)
+        return real_fit(self, start, *args)
+
+    monkeypatch.setattr(fit_module, "view_search", counted_search)
+    monkeypatch.setattr(fit_module.LocalFit, "fit", counted_fit)
+    result = register(episode, "image_0", init="simplerenv_bridge", config=FAST, log=True)
+    assert "no view search" in capsys.readouterr().out
+    assert searches == [] and fitted == ["start"]
+    position_m, rotation_deg, _ = pose_error(result.calibration, truth)
+    assert result.confident and position_m < 0.01 and rotation_deg < 1.0, (position_m, rotation_deg)
+
+    held = register(episode, "image_0", init="simplerenv_bridge", config=replace(FAST, search_skip_cm=0.1), log=True)
+    log = capsys.readouterr().out
+    assert "away: view search" in log and len(searches) == 1
+    assert fitted.count("start") == 2  # once per registration: the second one's start was not refitted
+    assert held.confident
 
 
 def test_evaluate_scores_a_given_camera_without_moving_it(synthetic: dict[str, object], tmp_path: Path) -> None:

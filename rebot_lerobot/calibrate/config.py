@@ -119,6 +119,14 @@ class RegistrationConfig:
             initial camera, before the gripper is tracked; None = none. Run always, not only where the
             start fails to find the gripper: from 10 cm off the tracker still "finds" it in most frames,
             on the wrong pixels, and PnP of that track moved one basin start 1.5 m away.
+        search_skip_cm: From a given start (a preset or calibration, not a search's or a generic guess)
+            the start is fitted first, and the wide search runs only where that fit ends not confident or
+            farther than this from the start (cm) ...
+        search_skip_deg: ... or turned by more than this (degrees): a fit that ends confident inside the
+            silhouette loss's basin about its start (about 5 cm / 5 degrees, see ``view_search``) had no
+            basin to find. (Shared Bridge episodes from SimplerEnv's preset: 1.95-3.29 cm, 2.8-3.75 degrees;
+            the search's 3-5 s and its candidate's track were spent there and the start kept every time.)
+            None = the search always runs first.
     """
 
     levels: tuple[int, ...] = (80, 160, 320)
@@ -151,6 +159,8 @@ class RegistrationConfig:
     focal_factors: tuple[float, ...] = (0.85, 0.9, 0.95, 1.05, 1.1, 1.15)
     focal_scan_evals: int = 60
     view_search: ViewSearchConfig | None = field(default_factory=ViewSearchConfig)
+    search_skip_cm: float | None = 5.0
+    search_skip_deg: float = 5.0
 
     def params(self) -> dict[str, object]:
         return asdict(self)

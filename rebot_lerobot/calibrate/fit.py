@@ -19,8 +19,11 @@ Pipeline for one camera of one or several episodes (several = one scene, one sha
    camera-free region, scored by blurred IoU, the best refined; the best and the initial camera are
    judged by their gripper tracks (step 4), the initial preferred unless the best is trusted or
    clearly better. The preferred start is fitted (steps 5-6); where it ends not confident the other is
-   fitted too and the better end kept (a wrong basin can win the coarse comparison). The basin and
-   its figures: ``benchmarks/registration_basin.py`` and the README.
+   fitted too and the better end kept (a wrong basin can win the coarse comparison). From a given
+   start (a preset or calibration) the start is fitted first, and the search runs only where that fit
+   ends not confident or more than ``search_skip_cm`` / ``search_skip_deg`` from the start (it was not
+   inside the basin); the start's fit is then reused, not repeated. The basin and its figures:
+   ``benchmarks/registration_basin.py`` and the README.
 4. **Gripper + PnP.** The gripper is tracked in the real region by matching the twin's gripper
    silhouette (:func:`~rebot_lerobot.calibrate.track.track_gripper`) with the camera so far as prior,
    and a RANSAC PnP + robust Levenberg-Marquardt fits pose, focal and a small correction of the
@@ -72,7 +75,7 @@ from rebot_lerobot.calibrate.quality import measure_quality
 from rebot_lerobot.calibrate.search import dark_blob_track, global_search, resolve_init
 from rebot_lerobot.calibrate.track import CalibrationError
 from rebot_lerobot.calibrate.view_search import view_search
-from rebot_lerobot.camera import CameraCalibration
+from rebot_lerobot.camera import CameraCalibration, pose_error
 from rebot_lerobot.episode import Episode
 from rebot_lerobot.timing import stage
 from rebot_lerobot.twin.camera import is_guess
@@ -239,14 +242,14 @@ def _register(
     base_method = ["silhouette"]
     if initial is None:
         say("no initial camera: global search")
-        searched, raw = fit.search_subset(fit.coarse, fit.camera_free)
+        subset, raw = fit.search_subset(fit.coarse, fit.camera_free)
         centres, blobs = [], []
         for d in data:
             posed = posed_at(twin.coarse, d, np.arange(len(d.frames)), 0.0)
             centres.append(0.5 * (posed.ee + posed.tcp))  # the middle of the black gripper
             blobs.append(dark_blob_track(d.video, d.region_raw))
         initial = global_search(
-            searched,
+            subset,
             raw,
             robot_type,
             fit.width,
@@ -258,34 +261,46 @@ def _register(
         )
         base_method.insert(0, "global_search")
     initial.extra.setdefault("preset", init_label)
+    given = not searched and not is_guess(initial)
     fit.set_initial(
         initial,
         config.fit_aspect if config.fit_aspect is not None else init_label == "search",
-        given=not searched and not is_guess(initial),
+        given=given,
     )
 
-    # Gripper tracking + PnP from the initial camera and from the view search's best.
-    found = None
-    if config.view_search is not None:
-        # First the wide search from the initial camera, against the camera-free region (no twin has
-        # shaped it). Then its best candidate and the initial camera are judged by the gripper track
-        # each gives: the one whose track is trusted wins; where both or neither are, the candidate
-        # wins only if its silhouette is clearly better (ViewSearchConfig.min_gain).
-        searched, moving = fit.search_subset(fit.coarse, fit.camera_free)
-        found = view_search(searched, moving, initial, config.view_search, config.static_fraction)
-        best = 1 - found.candidates[0][0] if found.candidates else float("nan")
-        say(f"view search: best candidate IoU {best:.3f}, refined start {1 - found.start_loss:.3f}")
     x, start_trusted, start_pnp = fit.track_and_pnp(np.zeros(NUM_PARAMS))
     starts = [Start.now("start", fit.model, x, start_pnp, data)]
-    if found is not None and found.candidates:
-        fit.use_camera(found.candidates[0][1])
-        x_found, found_trusted, found_pnp = fit.track_and_pnp(np.zeros(NUM_PARAMS))
-        searched_start = Start.now("view_search", fit.model, x_found, found_pnp, data)
-        # Where both tracks or neither are trusted, the start keeps the benefit of the doubt.
-        use_search = found_trusted if found_trusted != start_trusted else found.replaced_start
-        say(f"tracks trusted: start {start_trusted}, search {found_trusted}; continuing from the "
-            f"{'search' if use_search else 'start'}")  # fmt: skip
-        starts.insert(0 if use_search else 1, searched_start)
+    fitted: dict[str, Registration] = {}
+    if config.view_search is not None and given and config.search_skip_cm is not None:
+        # A given start is fitted first: where it ends confident near where it began, it was inside the
+        # basin and the wide search would only confirm it (see RegistrationConfig.search_skip_cm).
+        fitted["start"] = result = fit.fit(starts[0], initial, init_label, base_method)
+        moved_m, turned_deg, _ = pose_error(result.calibration, initial)
+        if result.confident and moved_m * 100 <= config.search_skip_cm and turned_deg <= config.search_skip_deg:
+            say(f"confident {moved_m * 100:.1f} cm / {turned_deg:.1f} degrees from the start: no view search")
+            return result
+        say(f"from the start: confident {result.confident}, {moved_m * 100:.1f} cm / {turned_deg:.1f} degrees "
+            "away: view search")  # fmt: skip
+
+    # The view search's best is judged against the start by the gripper track each gives.
+    if config.view_search is not None:
+        # The wide search from the initial camera, against the camera-free region (no twin has shaped
+        # it). Then its best candidate and the initial camera are judged by the gripper track each
+        # gives: the one whose track is trusted wins; where both or neither are, the candidate wins only
+        # if its silhouette is clearly better (ViewSearchConfig.min_gain).
+        searched_subset, moving = fit.search_subset(fit.coarse, fit.camera_free)
+        found = view_search(searched_subset, moving, initial, config.view_search, config.static_fraction)
+        best = 1 - found.candidates[0][0] if found.candidates else float("nan")
+        say(f"view search: best candidate IoU {best:.3f}, refined start {1 - found.start_loss:.3f}")
+        if found.candidates:
+            fit.use_camera(found.candidates[0][1])
+            x_found, found_trusted, found_pnp = fit.track_and_pnp(np.zeros(NUM_PARAMS))
+            searched_start = Start.now("view_search", fit.model, x_found, found_pnp, data)
+            # Where both tracks or neither are trusted, the start keeps the benefit of the doubt.
+            use_search = found_trusted if found_trusted != start_trusted else found.replaced_start
+            say(f"tracks trusted: start {start_trusted}, search {found_trusted}; continuing from the "
+                f"{'search' if use_search else 'start'}")  # fmt: skip
+            starts.insert(0 if use_search else 1, searched_start)
 
     # The preferred start's fit is used when it ends confident. Otherwise the other start is fitted too
     # (the coarse scores that chose between them can prefer a wrong basin: Bridge episode 3 from a start
@@ -293,7 +308,8 @@ def _register(
     # the better of the two ends is kept.
     results: list[Registration] = []
     for start in starts:
-        result = fit.fit(start, initial, init_label, base_method)
+        # A start already fitted above is not fitted again: a fit depends only on its Start.
+        result = fitted.get(start.label) or fit.fit(start, initial, init_label, base_method)
         if result.confident:
             return result
         results.append(result)
