@@ -12,6 +12,8 @@ from rebot_lerobot.calibrate.table import (
     ObjectView,
     TableEstimate,
     TableFitConfig,
+    _fit_point,
+    _Point,
     episode_table,
     fit_table_height,
     object_views,
@@ -21,6 +23,7 @@ from rebot_lerobot.labscene import (
     perturbed_camera,
 )
 from rebot_lerobot.replay.env import ReplayPlan, plan_replay
+from rebot_lerobot.twin.camera import look_at_camera
 from tests.helpers import lab_widowx
 
 pytestmark = pytest.mark.robot_models
@@ -38,9 +41,11 @@ def test_the_lab_table_is_found_from_the_object_and_cached(lab, tmp_path) -> Non
     layout, episode, plan, frames, backgrounds = lab
     table = episode_table(episode, frames, backgrounds, layout.cameras, plan, tmp_path)
     assert table.reason is None and table.table_height_m is not None
-    # The fingertip rule puts it 5 mm high; the object says where it is (-1.0 mm when written).
+    # The fingertip rule puts it 5 mm high; the object says where it is: within 3 standard errors and
+    # nearer than half the rule's bias (-2.1 mm at a standard error of 1.0 mm; -1.4 mm, claimed to 0.5 mm,
+    # while the 12 rest frames counted as 12 observations).
     assert plan.table_height_m > 0.004
-    assert abs(table.table_height_m) < 0.002, table
+    assert abs(table.table_height_m) < min(3 * table.sigma_m, 0.5 * plan.table_height_m), table
     assert table.sigma_m < 0.002 and table.rest_points >= 2 and table.carry_points >= 4
     assert table.table_height_m < table.fingertip_z_m
     (cached,) = tmp_path.rglob("*.json")
@@ -105,3 +110,42 @@ def test_estimate_round_trips_through_json() -> None:
     refused = TableEstimate(None, float("nan"), float("nan"), 0, 0, 0.0083, "object seen at rest in 0")
     back = TableEstimate.from_json(json.loads(json.dumps(refused.to_json())))
     assert back.table_height_m is None and back.reason == refused.reason and np.isnan(back.sigma_m)
+
+
+def _pose(position: np.ndarray, yaw_rad: float = 0.0) -> np.ndarray:
+    pose = np.eye(4)
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    pose[:3, :3] = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ np.diag([1.0, -1.0, -1.0])  # tcp down
+    pose[:3, 3] = position
+    return pose
+
+
+def test_each_camera_sees_its_own_base_point_at_one_height() -> None:
+    # A 5 cm box resting at z = 0 under the tcp, then carried: a camera on either side sees a different
+    # corner of its base lowest (as the lab Panda's two cameras do). Exact projections, no noise.
+    grasp = _pose(np.array([0.5, 0.0, 0.025]))
+    carried = [_pose(np.array([0.5 + 0.01 * k, 0.02 * k, 0.025 + 0.03 * k]), 0.05 * k) for k in range(1, 9)]
+    corners_tcp = {  # the base's corners nearest each camera, in the tcp frame (the base 25 mm below the tcp)
+        "left": np.array([0.025, 0.025, 0.025]),
+        "right": np.array([-0.025, -0.025, 0.025]),
+    }
+    cameras = {
+        "left": look_at_camera(np.array([0.9, 0.6, 0.5]), np.array([0.5, 0.0, 0.05]), 320, 192, 60.0),
+        "right": look_at_camera(np.array([0.1, -0.6, 0.6]), np.array([0.5, 0.0, 0.05]), 320, 192, 60.0),
+    }
+    points = []
+    for name, camera in cameras.items():
+        for pose, rest in [(grasp, True)] * 10 + [(p, False) for p in carried]:
+            world = pose[:3, :3] @ corners_tcp[name] + pose[:3, 3]
+            points.append(_Point(name, camera, pose, camera.project(world[None])[0], rest))
+    height, sigma, residual_px = _fit_point(points, grasp, 0.02, TableFitConfig())
+    assert abs(height) < 1e-4 and residual_px < 0.01, (height, residual_px)
+
+    # Repeating a rest frame repeats one measurement: it does not make the height more certain.
+    once = [p for p in points if not p.rest] + [next(p for p in points if p.rest and p.camera == n) for n in cameras]
+    noisy = [dataclasses.replace(p, uv=p.uv + np.array([0.0, 0.4])) if p.rest else p for p in points]
+    noisy_once = [dataclasses.replace(p, uv=p.uv + np.array([0.0, 0.4])) if p.rest else p for p in once]
+    assert _fit_point(noisy, grasp, 0.02, TableFitConfig())[:2] == pytest.approx(
+        _fit_point(noisy_once, grasp, 0.02, TableFitConfig())[:2]
+    )
+    assert _fit_point(once, grasp, 0.02, TableFitConfig())[0] == pytest.approx(height, abs=1e-6)

@@ -8,10 +8,11 @@ in the gripper by the difference. The video says more wherever the real object i
 * resting before the grasp, the lowest point of its silhouette is a point of its base, on the table;
 * carried, it moves rigidly with the tcp, whose pose at every video frame the registered twin gives.
 
-So one point fixed in the tcp frame (at rest: in the tcp's grasp pose) is fitted to the lowest silhouette
-point of every such frame of every camera (3 unknowns, Gauss-Newton with Huber weights). The camera is
-still and the object moves: its motion is the baseline that fixes the point's depth, and the table is the
-point's height at the grasp. For a round or boxy base seen from above, the lowest image point slides
+So per camera one point fixed in the tcp frame (at rest: in the tcp's grasp pose) is fitted to the lowest
+silhouette point of every such frame, the cameras' points at one height (each camera sees the point of the
+base nearest to it lowest: 1 + 2 per camera unknowns, Gauss-Newton with Huber weights; a camera's rest
+frames count as one observation). The camera is still and the object moves: its motion is the baseline that
+fixes the point's depth, and the table is the points' height at the grasp. For a round or boxy base seen from above, the lowest image point slides
 along the base's rim as the view turns, at the rim's height: the slide costs residual, not height.
 
 The silhouette is what differs from the clean background (the background stage's) near the tcp, away
@@ -57,10 +58,12 @@ CACHE_VERSION = 1
 
 VIDEO_TABLE_ROBOTS = ("widowx_250s",)
 """Robots whose table is measured from the video; the others keep the fingertip rule. The lab Panda's estimate
-passed every gate yet lay 27 mm below the true table with the TRUE cameras and backgrounds (scene 0 episode 1,
-320x192, both cameras; -29 / -26 mm with the registered ones on episodes 1 and 2, where the rule is 17.6 mm
-high; the cube's lowest pixel drawn on its frames sits on its base, ad-hoc ``/tmp/s17/panda_table.py``). Why is
-not known yet; until it is, the rule's known bias beats an unknown one."""
+(TRUE cameras and backgrounds, scenes 0-1, episodes 0-1, both cameras) lay 25-28 mm below the table and passed
+every gate while one point was shared by both cameras, which see different corners of the cube; with a point
+per camera it is 2.5-12.9 mm below at 320x192 (standard error 3.7-5.2 mm: refused) and 7.5-12.3 mm below at
+640x384 (2.2-2.5 mm: refused, just), where the rule is 17.6 mm high. The lowest pixels found lie within 1-2 px
+of the cube's true lowest corner; what biases the height downwards at both sizes is not known, so the rule's
+known bias stays."""
 
 
 @dataclass(frozen=True)
@@ -347,36 +350,57 @@ class _Point:
 def _fit_point(
     points: list[_Point], grasp_pose: np.ndarray, fingertip_z_m: float, config: TableFitConfig
 ) -> tuple[float, float, float]:
-    """``(height m, its standard error m, median residual px)`` of the tcp-frame point that projects to ``points``."""
+    """``(height m, its standard error m, median residual px)`` of the base points that project to ``points``.
+
+    One point per camera, fixed in the tcp frame, all at one height at the grasp: each camera's lowest image
+    point is the point of the base's rim nearest to it, a different one per camera (the lab Panda's two
+    cameras see corners of the cube 5 cm apart; one shared point, triangulated between them, lay 25-28 mm
+    below the table at a residual of 0.5 px). A camera's rest frames count as one observation, at their
+    median: the object does not move, so each repeats one measurement, and its quantisation error (a
+    pixel is about 8 mm on the lab Panda's table at 320x192) would otherwise pass as a few-millimetre
+    certainty (the same episodes: 1.5-3.0 mm claimed per camera against 4-15 mm as one).
+    """
+    cameras = sorted({p.camera for p in points})
+    merged: list[_Point] = []
+    for camera in cameras:
+        mine = [p for p in points if p.camera == camera]
+        rest = [p for p in mine if p.rest]
+        if rest:
+            merged.append(dataclasses.replace(rest[0], uv=np.median([p.uv for p in rest], axis=0)))
+        merged += [p for p in mine if not p.rest]
+    points = merged
+    index = np.array([cameras.index(p.camera) for p in points])
     observed = np.concatenate([p.uv for p in points])
     huber = config.huber_fraction * np.repeat([np.hypot(p.calibration.width, p.calibration.height) for p in points], 2)
+    to_tcp_rotation, grasp_position = grasp_pose[:3, :3].T, grasp_pose[:3, 3]
 
-    def residuals(point_tcp: np.ndarray) -> np.ndarray:
-        return np.concatenate([p.calibration.project((p.pose[:3, :3] @ point_tcp + p.pose[:3, 3])[None])[0]
-                               for p in points]) - observed  # fmt: skip
+    def residuals(theta: np.ndarray) -> np.ndarray:
+        # theta: the height, then each camera's base point's x, y (world, at the grasp)
+        world_at_grasp = np.column_stack([theta[1::2], theta[2::2], np.full(len(cameras), theta[0])])
+        point_tcp = (world_at_grasp - grasp_position) @ to_tcp_rotation.T
+        return np.concatenate([p.calibration.project((p.pose[:3, :3] @ point_tcp[c] + p.pose[:3, 3])[None])[0]
+                               for p, c in zip(points, index, strict=True)]) - observed  # fmt: skip
 
-    # Start below the tcp, between the fingers; a few Gauss-Newton steps converge (3 unknowns).
-    point = grasp_pose[:3, :3].T @ np.array([0.0, 0.0, fingertip_z_m - grasp_pose[2, 3] - 0.005])
-    jacobian = np.zeros((len(observed), 3))
+    # Start below the tcp, between the fingers; a few Gauss-Newton steps converge.
+    theta = np.concatenate([[fingertip_z_m - 0.005], np.tile(grasp_position[:2], len(cameras))])
+    jacobian = np.zeros((len(observed), len(theta)))
     for _ in range(50):
-        r = residuals(point)
-        for k in range(3):
-            step = np.zeros(3)
+        r = residuals(theta)
+        for k in range(len(theta)):
+            step = np.zeros(len(theta))
             step[k] = 1e-5
-            jacobian[:, k] = (residuals(point + step) - r) / 1e-5
+            jacobian[:, k] = (residuals(theta + step) - r) / 1e-5
         weights = np.sqrt(np.minimum(1.0, huber / np.maximum(np.abs(r), 1e-12)))
         delta = np.linalg.lstsq(jacobian * weights[:, None], -r * weights, rcond=None)[0]
-        point = point + delta
+        theta = theta + delta
         if np.abs(delta).max() < 1e-7:
             break
-    r = residuals(point)
-    residual_px = float(np.median(np.hypot(r[0::2], r[1::2])))
+    r = residuals(theta)
+    residual_px = float(np.median(np.hypot(r[0::2], r[1::2])))  # over the observations (rest: one)
     # Standard error of the height from the robust residual scale (at least a quarter pixel).
     sigma_px = max(1.4826 * float(np.median(np.abs(r))), 0.25)
     covariance = np.linalg.pinv(jacobian.T @ jacobian) * sigma_px**2
-    up = grasp_pose[2, :3]  # d(height) / d(point in the tcp frame)
-    sigma = float(np.sqrt(max(up @ covariance @ up, 0.0)))
-    return float(up @ point + grasp_pose[2, 3]), sigma, residual_px
+    return float(theta[0]), float(np.sqrt(max(covariance[0, 0], 0.0))), residual_px
 
 
 def object_views(
