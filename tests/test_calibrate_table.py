@@ -138,7 +138,7 @@ def test_each_camera_sees_its_own_base_point_at_one_height() -> None:
         for pose, rest in [(grasp, True)] * 10 + [(p, False) for p in carried]:
             world = pose[:3, :3] @ corners_tcp[name] + pose[:3, 3]
             points.append(_Point(name, camera, pose, camera.project(world[None])[0], rest))
-    height, sigma, residual_px = _fit_point(points, grasp, 0.02, TableFitConfig())
+    height, _, residual_px = _fit_point(points, grasp, 0.02, TableFitConfig())
     assert abs(height) < 1e-4 and residual_px < 0.01, (height, residual_px)
 
     # Repeating a rest frame repeats one measurement: it does not make the height more certain.

@@ -12,8 +12,9 @@ So per camera one point fixed in the tcp frame (at rest: in the tcp's grasp pose
 silhouette point of every such frame, the cameras' points at one height (each camera sees the point of the
 base nearest to it lowest: 1 + 2 per camera unknowns, Gauss-Newton with Huber weights; a camera's rest
 frames count as one observation). The camera is still and the object moves: its motion is the baseline that
-fixes the point's depth, and the table is the points' height at the grasp. For a round or boxy base seen from above, the lowest image point slides
-along the base's rim as the view turns, at the rim's height: the slide costs residual, not height.
+fixes the point's depth, and the table is the points' height at the grasp. For a round or boxy base seen
+from above, the lowest image point slides along the base's rim as the view turns, at the rim's height: the
+slide costs residual, not height.
 
 The silhouette is what differs from the clean background (the background stage's) near the tcp, away
 from the twin robot and not shadow-like (every channel scaled by one ratio); at rest it is told from the
