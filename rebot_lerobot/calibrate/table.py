@@ -86,6 +86,9 @@ class TableFitConfig:
         min_carry_frames: Carry frames needed.
         huber_fraction: Residuals above this fraction of the diagonal are down-weighted.
         max_residual_fraction: The fit's median residual must be below this fraction of the diagonal...
+            (over the observations, a camera's rest frames as one: the carry's rigidity. While every rest
+            frame counted, their near-zero residuals made the median about the second-smallest carry
+            residual and 0.2 % passed; the lab WidowX's carries at 640x480 leave 0.9-1.7 px, 0.1-0.2 %.)
         min_residual_px: ...or below this many pixels (the lowest row is a whole pixel: small frames).
         max_sigma_m: The height's standard error must be below this (metres).
         max_above_fingertips_m: The table may lie at most this far above the lowest fingertip point at
@@ -102,7 +105,7 @@ class TableFitConfig:
     min_rest_frames: int = 2
     min_carry_frames: int = 4
     huber_fraction: float = 0.002
-    max_residual_fraction: float = 0.002
+    max_residual_fraction: float = 0.003
     min_residual_px: float = 0.6
     max_sigma_m: float = 0.002
     max_above_fingertips_m: float = 0.002
