@@ -313,6 +313,8 @@ def test_a_given_start_that_ends_confident_nearby_needs_no_view_search(
     position_m, rotation_deg, _ = pose_error(result.calibration, truth)
     assert result.confident and position_m < 0.01 and rotation_deg < 1.0, (position_m, rotation_deg)
 
+    with pytest.raises(ValueError, match="search_skip_cm"):
+        replace(FAST, search_skip_cm=0.0)
     held = register(episode, "image_0", init="simplerenv_bridge", config=replace(FAST, search_skip_cm=0.1), log=True)
     log = capsys.readouterr().out
     assert "away: view search" in log and len(searches) == 1

@@ -116,17 +116,16 @@ class RegistrationConfig:
             (:func:`~rebot_lerobot.calibrate.focal_scan.focal_scan`), where the focal is fitted; empty = none.
         focal_scan_evals: Nelder-Mead evaluations of each factor's pose refit.
         view_search: The wide search (:func:`~rebot_lerobot.calibrate.view_search.view_search`) from the
-            initial camera, before the gripper is tracked; None = none. Run always, not only where the
-            start fails to find the gripper: from 10 cm off the tracker still "finds" it in most frames,
-            on the wrong pixels, and PnP of that track moved one basin start 1.5 m away.
+            initial camera; None = none. Not skipped where the start merely finds the gripper: from 10 cm
+            off the tracker still "finds" it in most frames, on the wrong pixels, and PnP of that track
+            moved one basin start 1.5 m away (what may skip it is the start's whole fit, below).
         search_skip_cm: From a given start (a preset or calibration, not a search's or a generic guess)
             the start is fitted first, and the wide search runs only where that fit ends not confident or
-            farther than this from the start (cm) ...
+            farther than this from the start (cm) ... None = the search always runs first.
         search_skip_deg: ... or turned by more than this (degrees): a fit that ends confident inside the
             silhouette loss's basin about its start (about 5 cm / 5 degrees, see ``view_search``) had no
             basin to find. (Shared Bridge episodes from SimplerEnv's preset: 1.95-3.29 cm, 2.8-3.75 degrees;
             the search's 3-5 s and its candidate's track were spent there and the start kept every time.)
-            None = the search always runs first.
     """
 
     levels: tuple[int, ...] = (80, 160, 320)
@@ -161,6 +160,12 @@ class RegistrationConfig:
     view_search: ViewSearchConfig | None = field(default_factory=ViewSearchConfig)
     search_skip_cm: float | None = 5.0
     search_skip_deg: float = 5.0
+
+    def __post_init__(self) -> None:
+        if self.search_skip_cm is not None and not self.search_skip_cm > 0:
+            raise ValueError(f"search_skip_cm must be > 0 or None, got {self.search_skip_cm}")
+        if not self.search_skip_deg > 0:
+            raise ValueError(f"search_skip_deg must be > 0, got {self.search_skip_deg}")
 
     def params(self) -> dict[str, object]:
         return asdict(self)

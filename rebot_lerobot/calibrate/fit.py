@@ -282,7 +282,6 @@ def _register(
         say(f"from the start: confident {result.confident}, {moved_m * 100:.1f} cm / {turned_deg:.1f} degrees "
             "away: view search")  # fmt: skip
 
-    # The view search's best is judged against the start by the gripper track each gives.
     if config.view_search is not None:
         # The wide search from the initial camera, against the camera-free region (no twin has shaped
         # it). Then its best candidate and the initial camera are judged by the gripper track each
@@ -309,7 +308,7 @@ def _register(
     results: list[Registration] = []
     for start in starts:
         # A start already fitted above is not fitted again: a fit depends only on its Start.
-        result = fitted.get(start.label) or fit.fit(start, initial, init_label, base_method)
+        result = fitted[start.label] if start.label in fitted else fit.fit(start, initial, init_label, base_method)
         if result.confident:
             return result
         results.append(result)
