@@ -62,9 +62,9 @@ VIDEO_TABLE_ROBOTS = ("widowx_250s",)
 (TRUE cameras and backgrounds, scenes 0-1, episodes 0-1, both cameras) lay 25-28 mm below the table and passed
 every gate while one point was shared by both cameras, which see different corners of the cube; with a point
 per camera it is 2.5-12.9 mm below at 320x192 (standard error 3.7-5.2 mm: refused) and 7.5-12.3 mm below at
-640x384 (2.2-2.5 mm: refused, just), where the rule is 17.6 mm high. The lowest pixels found lie within 1-2 px
-of the cube's true lowest corner; what biases the height downwards at both sizes is not known, so the rule's
-known bias stays."""
+640x384 (2.2-2.5 mm: refused, just), where the rule is 17.6 mm high. The lowest pixels found lie within 1 px
+(one camera) and 2.7 px (the other) in height of the exact projection of the cube's lowest corner (scene 0
+episode 1); what biases the height downwards at both sizes is not known, so the rule's known bias stays."""
 
 
 @dataclass(frozen=True)
@@ -359,10 +359,10 @@ def _fit_point(
     One point per camera, fixed in the tcp frame, all at one height at the grasp: each camera's lowest image
     point is the point of the base's rim nearest to it, a different one per camera (the lab Panda's two
     cameras see corners of the cube 5 cm apart; one shared point, triangulated between them, lay 25-28 mm
-    below the table at a residual of 0.5 px). A camera's rest frames count as one observation, at their
+    below the table at a standard error of 0.5-0.7 mm). A camera's rest frames count as one observation, at their
     median: the object does not move, so each repeats one measurement, and its quantisation error (a
     pixel is about 8 mm on the lab Panda's table at 320x192) would otherwise pass as a few-millimetre
-    certainty (the same episodes: 1.5-3.0 mm claimed per camera against 4-15 mm as one).
+    certainty (the same episodes, one camera at a time: 1.5-4.4 mm claimed, 3.9-7.7 mm with them as one).
     """
     cameras = sorted({p.camera for p in points})
     merged: list[_Point] = []
