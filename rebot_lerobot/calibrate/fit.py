@@ -270,11 +270,11 @@ def _register(
 
     x, start_trusted, start_pnp = fit.track_and_pnp(np.zeros(NUM_PARAMS))
     starts = [Start.now("start", fit.model, x, start_pnp, data)]
-    fitted: dict[str, Registration] = {}
+    start_result: Registration | None = None  # the start's fit, where it was fitted before any search
     if config.view_search is not None and given and config.search_skip_cm is not None:
         # A given start is fitted first: where it ends confident near where it began, it was inside the
         # basin and the wide search would only confirm it (see RegistrationConfig.search_skip_cm).
-        fitted["start"] = result = fit.fit(starts[0], initial, init_label, base_method)
+        start_result = result = fit.fit(starts[0], initial, init_label, base_method)
         moved_m, turned_deg, _ = pose_error(result.calibration, initial)
         if result.confident and moved_m * 100 <= config.search_skip_cm and turned_deg <= config.search_skip_deg:
             say(f"confident {moved_m * 100:.1f} cm / {turned_deg:.1f} degrees from the start: no view search")
@@ -307,8 +307,9 @@ def _register(
     # the better of the two ends is kept.
     results: list[Registration] = []
     for start in starts:
-        # A start already fitted above is not fitted again: a fit depends only on its Start.
-        result = fitted[start.label] if start.label in fitted else fit.fit(start, initial, init_label, base_method)
+        # The start fitted above is not fitted again: a fit depends only on its Start.
+        reuse = start.label == "start" and start_result is not None
+        result = start_result if reuse else fit.fit(start, initial, init_label, base_method)
         if result.confident:
             return result
         results.append(result)

@@ -372,18 +372,24 @@ def _fit_point(
         if rest:
             merged.append(dataclasses.replace(rest[0], uv=np.median([p.uv for p in rest], axis=0)))
         merged += [p for p in mine if not p.rest]
-    points = merged
-    index = np.array([cameras.index(p.camera) for p in points])
+    points = merged  # grouped by camera, in the order of ``cameras``
     observed = np.concatenate([p.uv for p in points])
     huber = config.huber_fraction * np.repeat([np.hypot(p.calibration.width, p.calibration.height) for p in points], 2)
     to_tcp_rotation, grasp_position = grasp_pose[:3, :3].T, grasp_pose[:3, 3]
+    # Per camera: its calibration and the poses its points are rigid with, stacked (one projection a camera).
+    groups = []
+    for camera in cameras:
+        mine = [p for p in points if p.camera == camera]
+        groups.append((mine[0].calibration, np.stack([p.pose[:3, :3] for p in mine]),
+                       np.stack([p.pose[:3, 3] for p in mine])))  # fmt: skip
 
     def residuals(theta: np.ndarray) -> np.ndarray:
         # theta: the height, then each camera's base point's x, y (world, at the grasp)
         world_at_grasp = np.column_stack([theta[1::2], theta[2::2], np.full(len(cameras), theta[0])])
         point_tcp = (world_at_grasp - grasp_position) @ to_tcp_rotation.T
-        return np.concatenate([p.calibration.project((p.pose[:3, :3] @ point_tcp[c] + p.pose[:3, 3])[None])[0]
-                               for p, c in zip(points, index, strict=True)]) - observed  # fmt: skip
+        projected = [calibration.project(np.einsum("nij,j->ni", rotations, point_tcp[c]) + translations)
+                     for c, (calibration, rotations, translations) in enumerate(groups)]  # fmt: skip
+        return np.concatenate(projected).ravel() - observed
 
     # Start below the tcp, between the fingers; a few Gauss-Newton steps converge.
     theta = np.concatenate([[fingertip_z_m - 0.005], np.tile(grasp_position[:2], len(cameras))])
