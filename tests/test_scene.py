@@ -40,6 +40,29 @@ def test_rendered_object_lands_where_the_pinhole_model_projects_it() -> None:
         scene.close()
 
 
+def test_a_smaller_render_sees_what_the_camera_sees_shrunk() -> None:
+    # The fits that read masks at a working size draw them there: the view must be the camera's, scaled, even
+    # with an off-centre principal point and fx != fy (MuJoCo's intrinsics are in sensor units, not pixels).
+    camera = look_at_camera(np.array([0.3, -0.5, 0.5]), np.array([0.3, 0.0, 0.0]), 320, 240, 50.0)
+    camera = CameraCalibration(
+        320, 240, camera.K @ np.diag([1.05, 1.0, 1.0]) + np.array([[0, 0, 24.0], [0, 0, -18.0], [0, 0, 0]]),
+        camera.T_world_from_camera,
+    )  # fmt: skip
+    cube = PlacedObject(parse_primitive("cube:0.03"), np.array([0.22, -0.06, 0.0]))
+    scene = Scene(SceneConfig("widowx_250s", {"cam": camera}, table_height_m=0.0, objects=[cube]))
+    full = scene.render("cam", rgb=False)
+    small = scene.render("cam", rgb=False, size=(60, 80))
+    assert small["robot_mask"].shape == (60, 80)
+    for name in ("robot_mask", "object_mask"):
+        shrunk = cv2.resize(full[name].astype(np.float32), (80, 60), interpolation=cv2.INTER_AREA) > 0.5
+        assert shrunk.sum() > 8
+        assert (shrunk & small[name]).sum() / (shrunk | small[name]).sum() > 0.85
+        centre = [np.argwhere(m).mean(axis=0) for m in (shrunk, small[name])]
+        assert np.hypot(*(centre[0] - centre[1])) < 0.3  # pixels at 80x60: a principal point ignored moves it 6
+    assert len(scene._renderers) == 2  # one per size
+    scene.close()
+
+
 def test_masks_and_hidden_table_and_depth() -> None:
     camera = camera_preset("simplerenv_bridge").scaled(160, 120)
     scene = Scene(

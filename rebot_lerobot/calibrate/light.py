@@ -145,6 +145,9 @@ class LightEstimate:
 class ShadowEvidence:
     """What one camera shows of the real robot's shadow at the fit's frames.
 
+    At any size of the camera's aspect (the fit reads them at :attr:`LightFitConfig.width_px`; given at that
+    size, nothing is resized).
+
     Attributes:
         frames: ``(n, H, W, 3)`` uint8 real frames.
         backgrounds: ``(n, H, W, 3)`` uint8 their backgrounds (robot, object and attached shadows removed).
@@ -203,6 +206,12 @@ def _pattern_search(
     return light
 
 
+def working_size(height: int, width: int, width_px: int) -> tuple[int, int]:
+    """``(height, width)`` pixels of an image of ``height`` x ``width`` scaled to ``width_px`` across (the fit's
+    working size, as :meth:`~rebot_lerobot.twin.shadow.ShadowCaster.cast` scales a camera)."""
+    return max(1, round(height * width_px / width)), int(width_px)
+
+
 def darkening_evidence(
     frames: np.ndarray, backgrounds: np.ndarray, exclude: np.ndarray, width_px: int, dilate_fraction: float
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -215,8 +224,7 @@ def darkening_evidence(
         width_px: Working width.
         dilate_fraction: Growth of ``exclude``, a fraction of the working width.
     """
-    H, W = frames.shape[1:3]
-    size = (width_px, max(1, round(H * width_px / W)))
+    size = working_size(*frames.shape[1:3], width_px)[::-1]  # cv2's (w, h); frames already this size stay as they are
     radius = max(1, round(dilate_fraction * width_px))
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
     darkening, valid = [], []
@@ -375,7 +383,7 @@ def fit_light(
     kept = {
         name: CameraShade(
             strength=round(min(strength, 0.95), 4),
-            softness_px=round(softness * evidence[name].frames.shape[2] / config.width_px, 3),
+            softness_px=round(softness * scene.config.cameras[name].width / config.width_px, 3),
             explained=round(part / energy[name], 4) if energy[name] > 0 else 0.0,
         )
         for name, (part, strength, softness) in shades.items()

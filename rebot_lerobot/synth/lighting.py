@@ -21,13 +21,21 @@ import json
 import logging
 from pathlib import Path
 
+import cv2
 import mujoco
 import numpy as np
 
 from rebot_lerobot.background.episode import RealShadow, masks_at_video_times
 from rebot_lerobot.background.masks import dilate_masks
 from rebot_lerobot.calibrate.layer_lighting import fit_layer_lighting
-from rebot_lerobot.calibrate.light import LightEstimate, LightFitConfig, ShadowEvidence, fit_light, shadow_reference
+from rebot_lerobot.calibrate.light import (
+    LightEstimate,
+    LightFitConfig,
+    ShadowEvidence,
+    fit_light,
+    shadow_reference,
+    working_size,
+)
 from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.episode import Episode
 from rebot_lerobot.paths import content_key, episode_folder, read_cached, write_json_atomic
@@ -57,7 +65,7 @@ def light_caster(
     return caster, caster.view(np.asarray(light.position_m), np.asarray(light.target_m))
 
 
-CACHE_VERSION = 3
+CACHE_VERSION = 4
 """Bumped when results change in ways the inputs and options do not capture."""
 
 logger = logging.getLogger(__name__)
@@ -120,12 +128,19 @@ def episode_light(
     states: list[mujoco.MjData] = []
     masks: dict[str, list[np.ndarray]] = {name: [] for name in cameras}
     every: dict[str, list[np.ndarray]] = {name: [] for name in cameras}  # the robot at every state, if asked
+    # Everything the shadow is fitted to is read at the fit's working size (shadows are soft), so the twin
+    # is drawn there and the frames shrunk once: at full size, masks and reference were 2.8 of the 5.3 s a
+    # Bridge episode's light took (session 19's profile).
+    size = {name: working_size(c.height, c.width, config.width_px) for name, c in cameras.items()}
+
+    def shrunk(frames: np.ndarray, name: str) -> np.ndarray:
+        return np.stack([cv2.resize(f, size[name][::-1], interpolation=cv2.INTER_AREA) for f in frames])
 
     def keep(t: int, observation: dict) -> None:
         if t not in wanted and not shadow_reference_frames:
             return
         for name in cameras:
-            drawn = env.scene.render(name, rgb=False)["robot_mask"]
+            drawn = env.scene.render(name, rgb=False, size=size[name])["robot_mask"]
             if shadow_reference_frames:
                 every[name].append(drawn)
             if t in wanted:
@@ -137,18 +152,20 @@ def episode_light(
         with stage("light fit"):
             env.replay(frame_callback=keep)
             if shadow_reference_frames:
-                backgrounds = {name: shadow_reference(real[name], backgrounds[name],
-                                                      _at_video_frames(np.stack(every[name]), cameras[name],
-                                                                       len(real[name])))
-                               for name in cameras}  # fmt: skip
-        evidence = {
-            name: ShadowEvidence(real[name][picked[name]], backgrounds[name][picked[name]], np.stack(masks[name]))
-            for name in cameras
-        }
+                against = {name: shadow_reference(shrunk(real[name], name), shrunk(backgrounds[name], name),
+                                                  _at_video_frames(np.stack(every[name]), cameras[name],
+                                                                   len(real[name])))[picked[name]]
+                           for name in cameras}  # fmt: skip
+            else:
+                against = {name: shrunk(backgrounds[name][picked[name]], name) for name in cameras}
+            evidence = {
+                name: ShadowEvidence(shrunk(real[name][picked[name]], name), against[name], np.stack(masks[name]))
+                for name in cameras
+            }
         light = fit_light(env.scene, plan.table_height_m, states, evidence, config)
         with stage("light fit"):
             position = None if light.position_m is None else np.asarray(light.position_m)
-            layer = fit_layer_lighting(env.scene, states, {name: e.frames for name, e in evidence.items()},
+            layer = fit_layer_lighting(env.scene, states, {name: real[name][picked[name]] for name in cameras},
                                        position, np.asarray(light.target_m))  # fmt: skip
         light = dataclasses.replace(light, layer=layer)
     finally:
