@@ -12,6 +12,7 @@ import tests.test_calibrate as synthetic_videos
 from rebot_lerobot.calibrate import CalibrationError, RegionConfig, RegistrationConfig
 from rebot_lerobot.calibrate.evidence import Twin, episode_data
 from rebot_lerobot.calibrate.local_fit import LocalFit, Start
+from rebot_lerobot.calibrate.loss import SilhouetteLoss, refine_camera, simplex_steps
 from rebot_lerobot.camera import perturbed_camera, pose_error
 from rebot_lerobot.twin.robots import RobotError
 from tests.test_calibrate import make_synthetic, replace_frames
@@ -101,3 +102,37 @@ def test_a_camera_refreshed_again_reuses_its_region(setup: tuple[dict[str, objec
         for step in range(1, 7):
             fit.refresh(np.r_[0.0, 0.0, 0.0, 0.01 * step, 0.0, 0.0, 0.0, 0.0], 0.0)
     assert len(segmented) == 6 and len(fit.data[0].refreshed) == 4
+
+
+def test_a_fit_that_has_arrived_stops_before_its_budget(setup: tuple[dict[str, object], Twin]) -> None:
+    """RegistrationConfig.stall_evals: Nelder-Mead from near the truth ends once the loss stops falling, close
+    to where the whole budget would have taken it; without the rule it spends the budget."""
+    synthetic, twin = setup
+    truth = synthetic["truth"]
+    fit = _fit(synthetic, twin)
+    fit.set_initial(perturbed_camera(truth, 0.01, 1.0, np.random.default_rng(3)), fit_aspect=False, given=True)
+    loss = fit.level_loss(1, 0.0, fit.regions)
+    calls: list[float] = []
+
+    class Counted(SilhouetteLoss):
+        def __call__(self, x: np.ndarray) -> float:
+            calls.append(super().__call__(x))
+            return calls[-1]
+
+    counted = Counted.__new__(Counted)
+    counted.__dict__.update(loss.__dict__)
+    steps = simplex_steps(fit.model, fit.centre, fit.free)
+    ends = {}
+    for stall in (None, 60):
+        calls.clear()
+        x, value = refine_camera(counted, np.zeros(8), fit.free, steps, 900, stall_evals=stall, stall_tolerance=1e-4)
+        ends[stall] = (len(calls), value, pose_error(fit.model.calibration(x), truth)[0])
+    (spent, full_value, full_error), (stopped, stall_value, stall_error) = ends[None], ends[60]
+    assert spent >= 850 and stopped < 0.6 * spent, ends
+    assert stall_value <= full_value + 0.002 and stall_error <= full_error + 0.0015, ends  # metres
+
+
+def test_the_stall_rule_is_checked() -> None:
+    for bad in ({"stall_evals": 0}, {"stall_tolerance": -1e-4}):
+        with pytest.raises(ValueError, match="stall"):
+            RegistrationConfig(**bad)

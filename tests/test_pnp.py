@@ -1,11 +1,11 @@
-"""Camera parametrisations of the local fit: the dolly zoom and the orbit coordinates about the workspace."""
+"""The local fit's camera parametrisations (the dolly zoom, orbit coordinates about the workspace), its Nelder-Mead."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from rebot_lerobot.calibrate.pnp import NUM_PARAMS, CameraModel, dolly_zoom, orbit_basis
+from rebot_lerobot.calibrate.pnp import NUM_PARAMS, CameraModel, dolly_zoom, nelder_mead, orbit_basis
 from rebot_lerobot.calibrate.silhouette import project_points
 from rebot_lerobot.twin.camera import camera_preset
 
@@ -55,3 +55,19 @@ def test_orbit_coordinates_move_the_camera_as_named() -> None:
     assert moved[5][1] == pytest.approx(depth0 - step, abs=1e-4)
     assert np.linalg.norm(moved[6][0] - uv0) < 0.02 and moved[6][1] == pytest.approx(depth0 * np.exp(step), rel=1e-3)
     assert np.linalg.matrix_rank(basis) == 8
+
+
+def test_nelder_mead_ends_when_its_caller_says_stop() -> None:
+    evaluations: list[float] = []
+
+    def bowl(x: np.ndarray) -> float:
+        evaluations.append(float(x @ x))
+        return evaluations[-1]
+
+    _, converged, used = nelder_mead(bowl, np.array([1.0, -2.0, 0.5]), np.full(3, 0.5), max_evals=2000)
+    assert converged < 1e-3 and used == len(evaluations) and used < 2000  # ended by xtol and ftol
+    evaluations.clear()
+    _, value, used = nelder_mead(bowl, np.array([1.0, -2.0, 0.5]), np.full(3, 0.5), max_evals=2000,
+                                 stop=lambda: len(evaluations) >= 20)  # fmt: skip
+    # asked once per iteration, which takes 1, 2 or 1 + n evaluations
+    assert 20 <= used == len(evaluations) <= 20 + 4 and value == min(evaluations) and value > 10 * converged

@@ -58,6 +58,12 @@ class RegistrationConfig:
             distances (focal +2-3.5%), 900 brought all twelve runs within 1 cm and 1 degree.
         polish_evals: Nelder-Mead evaluations of the sub-frame offset's refit and of the focal scan's
             polish, both at the finest level from a camera already close.
+        stall_evals: A level's fit (and each polish) ends once its loss has fallen by less than
+            ``stall_tolerance`` over this many evaluations: the budgets above are for starts still walking
+            the valley; one that has arrived spends them for nothing (the shared Bridge episodes from
+            SimplerEnv's preset: the finest level's best IoU rose by at most 0.0006 after its 300th of 900
+            evaluations, about 3 s of an episode's 17-23 s). None spends every budget.
+        stall_tolerance: That least fall (the loss is ``1 - soft IoU``).
         loss_frames: Frames in the silhouette loss (evenly spaced over frames with robot pixels).
         search_frames: Of those, the frames that score a global search's candidates.
         max_frames: Frames read per episode (evenly spaced) when it is longer.
@@ -131,6 +137,8 @@ class RegistrationConfig:
     levels: tuple[int, ...] = (80, 160, 320)
     evals: tuple[int, ...] = (350, 300, 900)
     polish_evals: int = 150
+    stall_evals: int | None = 200
+    stall_tolerance: float = 1e-4
     loss_frames: int = 30
     search_frames: int = 12
     max_frames: int = 160
@@ -166,6 +174,10 @@ class RegistrationConfig:
             raise ValueError(f"search_skip_cm must be > 0 or None, got {self.search_skip_cm}")
         if not self.search_skip_deg > 0:
             raise ValueError(f"search_skip_deg must be > 0, got {self.search_skip_deg}")
+        if self.stall_evals is not None and not self.stall_evals > 0:
+            raise ValueError(f"stall_evals must be > 0 or None, got {self.stall_evals}")
+        if not self.stall_tolerance >= 0:
+            raise ValueError(f"stall_tolerance must be >= 0, got {self.stall_tolerance}")
 
     def params(self) -> dict[str, object]:
         return asdict(self)

@@ -207,6 +207,7 @@ class LocalFit:
             base_method: The method so far (``global_search``, ``silhouette``); the start's steps are added.
         """
         config, free, centre, say = self.config, self.free, self.centre, self.say
+        stall = {"stall_evals": config.stall_evals, "stall_tolerance": config.stall_tolerance}
         self.model, x = start.model, start.x
         for d, (region_raw, region) in zip(self.data, start.region_state, strict=True):
             d.region_raw, d.region = region_raw, region
@@ -236,6 +237,7 @@ class LocalFit:
                 simplex_steps(self.model, centre, free, 1.0 / (1 + level)),
                 evals,
                 target=orbit if finest else None,
+                **stall,
             )
             say(f"level {config.levels[level]}px, offset {shift:+.2f}: IoU {1 - value:.3f}")
             if level == 0 and config.time_offsets:
@@ -271,6 +273,7 @@ class LocalFit:
                     simplex_steps(self.model, centre, free, 0.3),
                     config.polish_evals,
                     target=orbit,
+                    **stall,
                 )
                 say(f"sub-frame offset {shift:+.2f}: IoU {1 - value:.3f}")
 
@@ -291,6 +294,7 @@ class LocalFit:
                     simplex_steps(self.model, centre, free, 0.3),
                     config.polish_evals,
                     target=orbit,
+                    **stall,
                 )
                 if value < final_loss(x):
                     x = polished

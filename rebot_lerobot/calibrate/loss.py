@@ -136,6 +136,8 @@ def refine_camera(
     evals: int,
     restarts: int = 2,
     target: np.ndarray | None = None,
+    stall_evals: int | None = None,
+    stall_tolerance: float = 1e-4,
 ) -> tuple[np.ndarray, float]:
     """Nelder-Mead over the free parameters, restarted from the best point with a smaller simplex.
 
@@ -151,24 +153,40 @@ def refine_camera(
             coordinate ``j`` of ``free`` is that basis's motion ``j`` (a centre step becomes an orbit
             or a move along the axis, a focal step a dolly zoom), each with the same step. None =
             the plain parameters.
+        stall_evals: Where given, the fit (restarts included) ends once its best value has fallen by less
+            than ``stall_tolerance`` over the last this many evaluations: the budget is for a start that is
+            still walking, not for one that has arrived. None spends the budget.
+        stall_tolerance: That least fall of the loss (``1 - soft IoU``).
     """
     x_best = x0.copy()
     f_best = loss(x_best)
     budget = evals
+    running_best: list[float] = [f_best]  # after each evaluation, across restarts
+
+    def stalled() -> bool:
+        return (
+            stall_evals is not None
+            and len(running_best) > stall_evals
+            and running_best[-1 - stall_evals] - running_best[-1] < stall_tolerance
+        )
+
     for attempt in range(restarts + 1):
-        if budget <= 2 * free.sum() + 2:
+        if budget <= 2 * free.sum() + 2 or stalled():
             break
         # Nelder-Mead moves theta, the step along each direction; plain = the free parameters' axes.
         directions = (orbit_basis(loss.model, x_best, target) if target is not None else np.eye(len(x_best)))[:, free]
 
         def objective(theta: np.ndarray, base: np.ndarray = x_best, directions: np.ndarray = directions) -> float:
-            return loss(base + directions @ theta)
+            value = loss(base + directions @ theta)
+            running_best.append(min(value, running_best[-1]))
+            return value
 
         theta, value, used = nelder_mead(
             objective,
             np.zeros(int(free.sum())),
             steps * (0.5**attempt),
             max_evals=max(budget // (restarts + 1 - attempt), 20),
+            stop=stalled,
         )
         budget -= used
         if value < f_best:

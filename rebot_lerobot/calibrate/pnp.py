@@ -142,6 +142,7 @@ def nelder_mead(
     max_evals: int = 400,
     xtol: float = 0.02,
     ftol: float = 1e-5,
+    stop: Callable[[], bool] | None = None,
 ) -> tuple[np.ndarray, float, int]:
     """Minimise ``f`` from ``x0`` with the adaptive Nelder-Mead simplex (Gao & Han 2012 coefficients).
 
@@ -152,6 +153,7 @@ def nelder_mead(
         max_evals: Evaluation budget.
         xtol: Stop when the simplex is smaller than this fraction of ``step`` in every coordinate ...
         ftol: ... and its values differ by less than this.
+        stop: Asked once per iteration; True ends the search (the caller's own rule, e.g. a stall).
 
     Returns:
         Best point, its value, evaluations used.
@@ -167,6 +169,8 @@ def nelder_mead(
         order = np.argsort(values)
         simplex, values = simplex[order], values[order]
         if np.max(np.abs(simplex[1:] - simplex[0]) / step) < xtol and values[-1] - values[0] < ftol:
+            break
+        if stop is not None and stop():
             break
         centroid = simplex[:-1].mean(axis=0)
         reflected = centroid + alpha * (centroid - simplex[-1])
