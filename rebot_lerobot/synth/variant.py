@@ -168,8 +168,12 @@ def synthesize_variant(
         return None, result, metadata
     composited: dict[str, ArrayFrames] = {}
     caster, view = None, None
+    light_masks: list[np.ndarray] = []
     if light is not None and light.position_m is not None:
         caster, view = light_caster(env.scene, cameras, table_z, light)
+        if any(light.shade(name) is not None for name in cameras):
+            with stage("variant render"):  # the light's view of each state, shared by every camera
+                light_masks = [caster.light_mask(view, state) for state in states]
     for name, calibration in cameras.items():
         out = np.empty_like(real[name])
         gain = None
@@ -186,7 +190,7 @@ def synthesize_variant(
                 rgb, mask = env.scene.render_layer(name, data=state)  # one pass: colour and depth
                 cast = None
                 if caster is not None and view is not None and shade is not None:
-                    coverage, origin = caster.cast_box(view, name, state)
+                    coverage, origin = caster.cast_box(view, name, mask=light_masks[t])
                     cast = CastShadow(coverage, origin, shade.strength, shade.softness_px)
             with stage("composite"):
                 shadow = contact_shadow(calibration, object_centers[t], np.asarray(obj.size_m), table_z)  # type: ignore[attr-defined]
