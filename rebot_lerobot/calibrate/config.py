@@ -62,7 +62,8 @@ class RegistrationConfig:
             ``stall_tolerance`` over this many evaluations: the budgets above are for starts still walking
             the valley; one that has arrived spends them for nothing (the shared Bridge episodes from
             SimplerEnv's preset: the finest level's best IoU rose by at most 0.0006 after its 300th of 900
-            evaluations, about 3 s of an episode's 17-23 s). None spends every budget.
+            evaluations; with the rule it used 374-582, the cameras within 1 mm and 0.09 degrees of the
+            whole budget's, registration 10 % faster). None spends every budget.
         stall_tolerance: That least fall (the loss is ``1 - soft IoU``).
         loss_frames: Frames in the silhouette loss (evenly spaced over frames with robot pixels).
         search_frames: Of those, the frames that score a global search's candidates.

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable, Sequence
+from functools import partial
 
 import numpy as np
 
@@ -207,7 +208,8 @@ class LocalFit:
             base_method: The method so far (``global_search``, ``silhouette``); the start's steps are added.
         """
         config, free, centre, say = self.config, self.free, self.centre, self.say
-        stall = {"stall_evals": config.stall_evals, "stall_tolerance": config.stall_tolerance}
+        # The levels and polishes end when their loss stalls; the time offsets' short fits spend their budget.
+        refine = partial(refine_camera, stall_evals=config.stall_evals, stall_tolerance=config.stall_tolerance)
         self.model, x = start.model, start.x
         for d, (region_raw, region) in zip(self.data, start.region_state, strict=True):
             d.region_raw, d.region = region_raw, region
@@ -230,14 +232,13 @@ class LocalFit:
             finest = level == len(config.evals) - 1
             regions = self.refresh(x, shift, refine=finest)
             loss = self.level_loss(level, shift, regions)
-            x, value = refine_camera(
+            x, value = refine(
                 loss,
                 x,
                 free,
                 simplex_steps(self.model, centre, free, 1.0 / (1 + level)),
                 evals,
                 target=orbit if finest else None,
-                **stall,
             )
             say(f"level {config.levels[level]}px, offset {shift:+.2f}: IoU {1 - value:.3f}")
             if level == 0 and config.time_offsets:
@@ -266,14 +267,13 @@ class LocalFit:
             if best != shift:
                 shift = best
                 regions = self.refresh(x, shift, refine=True)
-                x, value = refine_camera(
+                x, value = refine(
                     self.level_loss(last, shift, regions),
                     x,
                     free,
                     simplex_steps(self.model, centre, free, 0.3),
                     config.polish_evals,
                     target=orbit,
-                    **stall,
                 )
                 say(f"sub-frame offset {shift:+.2f}: IoU {1 - value:.3f}")
 
@@ -287,14 +287,13 @@ class LocalFit:
             say("focal scan: " + ", ".join(f"x{f:.2f}:{1 - v:.3f}" for f, v in scores.items()))
             if scanned is not x:
                 final_loss = self.level_loss(last, shift, regions)
-                polished, value = refine_camera(
+                polished, value = refine(
                     final_loss,
                     scanned,
                     free,
                     simplex_steps(self.model, centre, free, 0.3),
                     config.polish_evals,
                     target=orbit,
-                    **stall,
                 )
                 if value < final_loss(x):
                     x = polished
