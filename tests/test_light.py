@@ -45,6 +45,22 @@ def test_the_lab_key_light_is_found_and_cached(lab, tmp_path) -> None:
     assert again.explained == 0.123
 
 
+def test_a_larger_video_is_fitted_at_the_working_size(lab) -> None:
+    """At 320x240 the twin is drawn and the frames are shrunk to the fit's 160 px: the light is found as at
+    160x120 (0.60 / 0.63 degrees from the truth when written) and its penumbra is given in the larger
+    video's pixels (the working size's softness, scaled by the camera's width)."""
+    layout, episode, frames, backgrounds = lab
+    small = episode_light(episode, frames, backgrounds, layout.cameras, plan_replay(episode))
+    layout2, episode2, frames2, backgrounds2 = lab_widowx(0.5, 0)
+    assert frames2["image_0"].shape[1:3] == (240, 320)
+    large = episode_light(episode2, frames2, backgrounds2, layout2.cameras, plan_replay(episode2))
+    assert large.position_m is not None and angle_deg(large, layout2.key_light_m) < 2.0
+    shade_small, shade_large = small.shade("image_0"), large.shade("image_0")
+    assert shade_small is not None and shade_large is not None
+    assert shade_large.softness_px == pytest.approx(2 * shade_small.softness_px)
+    assert abs(shade_large.strength - shade_small.strength) < 0.05
+
+
 def test_no_darkening_gives_no_light(lab) -> None:
     layout, episode, frames, _ = lab
     # The frames as their own background: nothing is darker than it, so no light explains anything.
