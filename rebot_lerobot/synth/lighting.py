@@ -151,17 +151,17 @@ def episode_light(
     try:
         with stage("light fit"):
             env.replay(frame_callback=keep)
-            if shadow_reference_frames:
-                against = {name: shadow_reference(shrunk(real[name], name), shrunk(backgrounds[name], name),
+            if shadow_reference_frames:  # every frame is read: shrunk once, the picked ones taken from them
+                small = {name: shrunk(real[name], name) for name in cameras}
+                shown = {name: small[name][picked[name]] for name in cameras}
+                against = {name: shadow_reference(small[name], shrunk(backgrounds[name], name),
                                                   _at_video_frames(np.stack(every[name]), cameras[name],
                                                                    len(real[name])))[picked[name]]
                            for name in cameras}  # fmt: skip
             else:
+                shown = {name: shrunk(real[name][picked[name]], name) for name in cameras}
                 against = {name: shrunk(backgrounds[name][picked[name]], name) for name in cameras}
-            evidence = {
-                name: ShadowEvidence(shrunk(real[name][picked[name]], name), against[name], np.stack(masks[name]))
-                for name in cameras
-            }
+            evidence = {name: ShadowEvidence(shown[name], against[name], np.stack(masks[name])) for name in cameras}
         light = fit_light(env.scene, plan.table_height_m, states, evidence, config)
         with stage("light fit"):
             position = None if light.position_m is None else np.asarray(light.position_m)
