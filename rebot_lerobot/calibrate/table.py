@@ -365,23 +365,22 @@ def _fit_point(
     certainty (the same episodes, one camera at a time: 1.5-4.4 mm claimed, 3.9-7.7 mm with them as one).
     """
     cameras = sorted({p.camera for p in points})
+    # Per camera: its observations (the rest frames merged first), its calibration and the poses its points
+    # are rigid with, stacked (one projection a camera).
     merged: list[_Point] = []
+    groups = []
     for camera in cameras:
-        mine = [p for p in points if p.camera == camera]
-        rest = [p for p in mine if p.rest]
+        rest = [p for p in points if p.camera == camera and p.rest]
+        mine = [p for p in points if p.camera == camera and not p.rest]
         if rest:
-            merged.append(dataclasses.replace(rest[0], uv=np.median([p.uv for p in rest], axis=0)))
-        merged += [p for p in mine if not p.rest]
+            mine.insert(0, dataclasses.replace(rest[0], uv=np.median([p.uv for p in rest], axis=0)))
+        merged += mine
+        groups.append((mine[0].calibration, np.stack([p.pose[:3, :3] for p in mine]),
+                       np.stack([p.pose[:3, 3] for p in mine])))  # fmt: skip
     points = merged  # grouped by camera, in the order of ``cameras``
     observed = np.concatenate([p.uv for p in points])
     huber = config.huber_fraction * np.repeat([np.hypot(p.calibration.width, p.calibration.height) for p in points], 2)
     to_tcp_rotation, grasp_position = grasp_pose[:3, :3].T, grasp_pose[:3, 3]
-    # Per camera: its calibration and the poses its points are rigid with, stacked (one projection a camera).
-    groups = []
-    for camera in cameras:
-        mine = [p for p in points if p.camera == camera]
-        groups.append((mine[0].calibration, np.stack([p.pose[:3, :3] for p in mine]),
-                       np.stack([p.pose[:3, 3] for p in mine])))  # fmt: skip
 
     def residuals(theta: np.ndarray) -> np.ndarray:
         # theta: the height, then each camera's base point's x, y (world, at the grasp)
