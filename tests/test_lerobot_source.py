@@ -37,6 +37,7 @@ def test_round_trip_defaults(dataset: Path, bridge_samples: Path) -> None:
         frames = copy.cameras["image_0"]
         decoded = list(frames)
         assert len(decoded) == original.length
+        assert all(f.flags.c_contiguous for f in decoded)  # not the decoder's planar memory order
         assert all(psnr(a, b) > 30 for a, b in zip(decoded, original.cameras["image_0"], strict=True))
         np.testing.assert_array_equal(frames[3], decoded[3])
 

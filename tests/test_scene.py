@@ -121,3 +121,26 @@ def test_one_pass_layer_matches_the_segmentation_pass() -> None:
     background = np.random.default_rng(0).integers(0, 256, rgb.shape, dtype=np.uint8)
     assert psnr(composite_frame(background, rgb, mask), composite_frame(background, rgb, segmented)) > 35.0
     scene.close()
+
+
+def _pinched_by_both_fingers(scene: Scene) -> bool:
+    """The definition, contact by contact: a finger body on each side touches a body of the object's tree."""
+    target, touching = scene.object_body_ids["object"], set()
+    for contact in scene.data.contact[: scene.data.ncon]:
+        bodies = (int(scene.model.geom_bodyid[contact.geom1]), int(scene.model.geom_bodyid[contact.geom2]))
+        for body, other in ((bodies[0], bodies[1]), (bodies[1], bodies[0])):
+            if body in scene.finger_body_ids and int(scene.model.body_rootid[other]) == target:
+                touching.add(body)
+    return len(touching) >= 2
+
+
+def test_the_grasp_test_is_the_contact_by_contact_definition() -> None:
+    from rebot_lerobot.replay.env import ReplayEnv
+
+    env = ReplayEnv(object="green_cube", obs_mode="state")  # the scripted pick-and-place
+    seen: list[tuple[bool, bool]] = []
+    env.replay(seed=0, frame_callback=lambda t, o: seen.append(
+        (env.scene.object_in_gripper_contact(), _pinched_by_both_fingers(env.scene))))  # fmt: skip
+    env.close()
+    assert all(fast == slow for fast, slow in seen)
+    assert 0 < sum(fast for fast, _ in seen) < len(seen)  # both answers occur: grasped and not

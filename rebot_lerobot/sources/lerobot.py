@@ -245,7 +245,9 @@ class LeRobotSource(EpisodeSource):
                 )
             except Exception as exc:  # decoder errors come in many types
                 raise EpisodeError(episode_id, key, f"cannot decode {video_path}: {exc}") from exc
-            return frames.permute(0, 2, 3, 1).numpy()
+            # (N, C, H, W) -> (N, H, W, C) made contiguous here: a permuted view keeps the colour planes apart
+            # in memory, and every later OpenCV call and pixel hash would copy it again.
+            return np.ascontiguousarray(frames.permute(0, 2, 3, 1).numpy())
 
         return CallableFrames(
             lambda index: get_many(index, index + 1)[0], len(timestamps), height, width, get_many, chunk=16

@@ -207,6 +207,7 @@ class Scene:
         robot_root = model.body(ROBOT_PREFIX + root_name).id
         self.robot_body_ids = {b for b in range(model.nbody) if _has_ancestor(model, b, robot_root)}
         self.finger_body_ids = {model.body(ROBOT_PREFIX + name).id for name in self.robot.finger_bodies}
+        self._finger_body_array = np.array(sorted(self.finger_body_ids))
         self.object_body_ids = {
             role: model.body(role).id for role in (OBJECT_BODY, CONTAINER_BODY) if _has_body(model, role)
         }
@@ -289,15 +290,11 @@ class Scene:
         """Whether both sides of the gripper touch the object (a real pinch, not a nudge)."""
         if role not in self.object_body_ids:
             return False
-        target = self.object_body_ids[role]
-        touching: set[int] = set()
-        for contact in self.data.contact[: self.data.ncon]:
-            bodies = (int(self.model.geom_bodyid[contact.geom1]), int(self.model.geom_bodyid[contact.geom2]))
-            roots = tuple(int(self.model.body_rootid[b]) for b in bodies)
-            for body, other_root in ((bodies[0], roots[1]), (bodies[1], roots[0])):
-                if body in self.finger_body_ids and other_root == target:
-                    touching.add(body)
-        return len(touching) >= 2
+        # Array lookups over the contact list: a Python loop over contacts cost ~1 ms a frame, once per frame.
+        bodies = self.model.geom_bodyid[self.data.contact.geom[: self.data.ncon]]  # (n, 2): the two sides
+        across = self.model.body_rootid[bodies[:, ::-1]]  # the tree on the other side of each contact
+        touching = bodies[np.isin(bodies, self._finger_body_array) & (across == self.object_body_ids[role])]
+        return np.unique(touching).size >= 2
 
     # -- rendering ------------------------------------------------------------------------------
 
