@@ -34,6 +34,12 @@ def content_key(meta: dict, arrays: Iterable[np.ndarray] = ()) -> str:
     return digest.hexdigest()[:16]
 
 
+def pixels_key(real: dict[str, np.ndarray], backgrounds: dict[str, np.ndarray]) -> str:
+    """The content key of an episode's frames and backgrounds, cameras in name order: the part of a cache key that
+    hashes pixels (tens of MB an episode, ~0.15 s a camera), computed once by a caller whose caches all read them."""
+    return content_key({"cameras": sorted(real)}, [a for name in sorted(real) for a in (real[name], backgrounds[name])])
+
+
 def read_cached[T](path: Path, parse: Callable[[dict], T]) -> T | None:
     """``parse`` of the JSON cache entry at ``path``; None where there is none or it is damaged (fitted again)."""
     if not Path(path).is_file():

@@ -58,6 +58,7 @@ from rebot_lerobot.config import PipelineError, SynthConfig
 from rebot_lerobot.episode import Episode
 from rebot_lerobot.errors import RebotError
 from rebot_lerobot.executor import Executor, JobsFailedError, make_executor
+from rebot_lerobot.paths import pixels_key
 from rebot_lerobot.replay.env import plan_replay
 from rebot_lerobot.replay.twin_render import render_robot_twin
 from rebot_lerobot.sinks.lerobot import LeRobotSink, ShardWriter, VideoSettings
@@ -143,18 +144,20 @@ def process_episode(
             episode, real, cameras, lambda: render_robot_twin(episode, cameras, config.tracking, plan),
             config.cache_root / "backgrounds",
         )  # fmt: skip
+        cleaned = {n: b.background for n, b in removed.items()}
+        # The frames are hashed once for both caches that read them (the table's and the light's).
+        pixels = pixels_key(real, cleaned) if config.table == "video" or config.light == "fit" else None
         if config.table == "video":  # the real object is seen against a clean background
-            table = episode_table(episode, real, {n: b.background for n, b in removed.items()}, cameras, plan,
-                                  config.cache_root / "tables")  # fmt: skip
+            table = episode_table(episode, real, cleaned, cameras, plan, config.cache_root / "tables", pixels=pixels)
             table_note = table.to_json()
             if table.table_height_m is not None:
                 note = f"table height {table.table_height_m:.4f} m from the object seen resting and carried"
                 plan = dataclasses.replace(plan, table_height_m=table.table_height_m, notes=[*plan.notes, note])
         if config.light == "fit":  # a shadow is seen against a clean background
             faces = config.layer_mesh_faces or None
-            light = episode_light(episode, real, {n: b.background for n, b in removed.items()}, cameras, plan,
-                                  config.tracking, faces, config.cache_root / "lights",
-                                  shadow_reference_frames=True)  # fmt: skip
+            lights = config.cache_root / "lights"
+            light = episode_light(episode, real, cleaned, cameras, plan, config.tracking, faces, lights,
+                                  shadow_reference_frames=True, pixels=pixels)  # fmt: skip
             if light.position_m is not None:  # then the real robot's shadow goes too, where the light casts it
                 found = light
                 lengths = {name: len(frames) for name, frames in real.items()}

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rebot_lerobot.paths import content_key, episode_folder, safe_component
+from rebot_lerobot.paths import content_key, episode_folder, pixels_key, safe_component
 
 
 def test_safe_component_replaces_what_a_file_system_may_not_hold() -> None:
@@ -30,3 +30,17 @@ def test_content_key_names_the_meta_and_the_bytes() -> None:
     changed = frames.copy()
     changed[1, 2, 3, 0] = 1
     assert key != content_key({"version": 1, "cameras": ["a"]}, [changed])
+
+
+def test_pixels_key_names_every_camera_frame_and_background() -> None:
+    real = {"b": np.zeros((2, 4, 4, 3), np.uint8), "a": np.ones((2, 4, 4, 3), np.uint8)}
+    backgrounds = {name: frames.copy() for name, frames in real.items()}
+    key = pixels_key(real, backgrounds)
+    assert key == pixels_key(dict(reversed(list(real.items()))), backgrounds)  # cameras in name order
+    for which in ("real", "background"):
+        changed = {name: frames.copy() for name, frames in (real if which == "real" else backgrounds).items()}
+        changed["b"][1, 3, 3, 2] = 9
+        args = (changed, backgrounds) if which == "real" else (real, changed)
+        assert pixels_key(*args) != key, which
+    swapped = {"a": real["b"], "b": real["a"]}  # the same arrays under the other names
+    assert pixels_key(swapped, {"a": backgrounds["b"], "b": backgrounds["a"]}) != key

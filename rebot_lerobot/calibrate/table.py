@@ -46,7 +46,7 @@ from rebot_lerobot.calibrate.evidence import interpolate_rows
 from rebot_lerobot.calibrate.silhouette import render_robot_masks
 from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.episode import Episode
-from rebot_lerobot.paths import content_key, episode_folder, read_cached, write_json_atomic
+from rebot_lerobot.paths import content_key, episode_folder, pixels_key, read_cached, write_json_atomic
 from rebot_lerobot.replay.env import ReplayPlan
 from rebot_lerobot.replay.table import fingertip_bottom_z
 from rebot_lerobot.timing import stage
@@ -283,6 +283,7 @@ def fit_table_height(
         grasp_pose: ``(4, 4)`` the tcp's pose (world) at the grasp.
         fingertip_z_m: Lowest fingertip point at the grasp, metres.
         config: Thresholds.
+        pixels: :func:`~rebot_lerobot.paths.pixels_key` of ``real`` and ``backgrounds``, when the caller has it.
     """
     config = config or TableFitConfig()
     points: list[_Point] = []
@@ -531,6 +532,7 @@ def episode_table(
     plan: ReplayPlan,
     cache_dir: Path | None = None,
     config: TableFitConfig | None = None,
+    pixels: str | None = None,
 ) -> TableEstimate:
     """The table height of an episode from its video (:func:`fit_table_height`), from the cache or fitted.
 
@@ -542,6 +544,7 @@ def episode_table(
         plan: The episode's replay plan (tracked joints, grasp and release).
         cache_dir: Cache folder (``ROOT/<episode>/<hash>.json``), or None.
         config: Thresholds.
+        pixels: :func:`~rebot_lerobot.paths.pixels_key` of ``real`` and ``backgrounds``, when the caller has it.
     """
     config = config or TableFitConfig()
     if episode.robot_type not in VIDEO_TABLE_ROBOTS:
@@ -550,7 +553,7 @@ def episode_table(
         return TableEstimate(None, float("nan"), float("nan"), 0, 0, float("nan"), reason)
     path = None
     if cache_dir is not None:
-        path = _cache_path(cache_dir, episode, real, backgrounds, cameras, plan, config)
+        path = _cache_path(cache_dir, episode, pixels or pixels_key(real, backgrounds), cameras, plan, config)
         cached = read_cached(path, TableEstimate.from_json)
         if cached is not None:
             return cached
@@ -573,15 +576,15 @@ def episode_table(
 
 
 def _cache_path(
-    root: Path, episode: Episode, real: dict[str, np.ndarray], backgrounds: dict[str, np.ndarray],
-    cameras: dict[str, CameraCalibration], plan: ReplayPlan, config: TableFitConfig,
+    root: Path, episode: Episode, pixels: str, cameras: dict[str, CameraCalibration], plan: ReplayPlan,
+    config: TableFitConfig,
 ) -> Path:  # fmt: skip
     meta = {
         "version": CACHE_VERSION,
         "cameras": {n: c.to_json() for n, c in sorted(cameras.items())},
         "events": [plan.events.t_grasp, plan.events.t_release],
         "config": dataclasses.asdict(config),
+        "pixels": pixels,  # the frames and backgrounds the fit reads
     }
-    pixels = [a for name in sorted(cameras) for a in (real[name], backgrounds[name])]  # the pixels the fit reads
-    key = content_key(meta, [plan.tracked.qpos, episode.gripper, *pixels])
+    key = content_key(meta, [plan.tracked.qpos, episode.gripper])
     return Path(root) / episode_folder(episode.episode_id) / f"{key}.json"

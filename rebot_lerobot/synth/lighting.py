@@ -38,7 +38,7 @@ from rebot_lerobot.calibrate.light import (
 )
 from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.episode import Episode
-from rebot_lerobot.paths import content_key, episode_folder, read_cached, write_json_atomic
+from rebot_lerobot.paths import content_key, episode_folder, pixels_key, read_cached, write_json_atomic
 from rebot_lerobot.replay.env import ReplayEnv, ReplayPlan
 from rebot_lerobot.synth.composite import CastShadow
 from rebot_lerobot.timing import stage
@@ -94,6 +94,7 @@ def episode_light(
     cache_dir: Path | None = None,
     config: LightFitConfig | None = None,
     shadow_reference_frames: bool = False,
+    pixels: str | None = None,
 ) -> LightEstimate:
     """The episode's key light, from the cache or fitted.
 
@@ -111,14 +112,15 @@ def episode_light(
             :func:`~rebot_lerobot.calibrate.light.shadow_reference` of the real frames (the twin robot at every
             frame left out), so that a shadow the background kept is darkening again; else against
             ``backgrounds`` as they are.
+        pixels: :func:`~rebot_lerobot.paths.pixels_key` of ``real`` and ``backgrounds``, when the caller has it.
     """
     config = config or LightFitConfig()
     states_index = fit_states(len(episode.state), config.frames)
     picked = {name: [video_frame(int(s), cameras[name], len(real[name])) for s in states_index] for name in cameras}
     path = None
     if cache_dir is not None:
-        path = _cache_path(cache_dir, episode, real, backgrounds, cameras, picked, tracking, max_visual_faces, config,
-                           shadow_reference_frames)  # fmt: skip
+        path = _cache_path(cache_dir, episode, pixels or pixels_key(real, backgrounds), cameras, picked, tracking,
+                           max_visual_faces, config, shadow_reference_frames)  # fmt: skip
         cached = read_cached(path, LightEstimate.from_json)
         if cached is not None:
             return cached
@@ -186,9 +188,8 @@ def _at_video_frames(masks: np.ndarray, calibration: CameraCalibration, num_fram
 
 
 def _cache_path(
-    root: Path, episode: Episode, real: dict[str, np.ndarray], backgrounds: dict[str, np.ndarray],
-    cameras: dict[str, CameraCalibration], picked: dict[str, list[int]], tracking: str,
-    max_visual_faces: int | None, config: LightFitConfig, shadow_reference_frames: bool,
+    root: Path, episode: Episode, pixels: str, cameras: dict[str, CameraCalibration], picked: dict[str, list[int]],
+    tracking: str, max_visual_faces: int | None, config: LightFitConfig, shadow_reference_frames: bool,
 ) -> Path:  # fmt: skip
     meta = {
         "version": CACHE_VERSION,
@@ -198,11 +199,9 @@ def _cache_path(
         "faces": max_visual_faces,
         "config": dataclasses.asdict(config),
         "shadow_reference": shadow_reference_frames,
+        "pixels": pixels,  # every frame and background (the reference, when asked for, reads them all)
     }
-    pixels = [a for name in sorted(cameras) for a in (real[name][picked[name]], backgrounds[name][picked[name]])]
-    if shadow_reference_frames:  # the reference reads every frame and its background
-        pixels += [a for name in sorted(cameras) for a in (real[name], backgrounds[name])]
-    return Path(root) / episode_folder(episode.episode_id) / f"{content_key(meta, [episode.state, *pixels])}.json"
+    return Path(root) / episode_folder(episode.episode_id) / f"{content_key(meta, [episode.state])}.json"
 
 
 SHADOW_MARGIN_FRACTION = 0.01
