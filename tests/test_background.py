@@ -6,6 +6,7 @@ One test runs on the real Bridge video in ``../shared`` (downscaled) and skips w
 from __future__ import annotations
 
 import json
+import zipfile
 from pathlib import Path
 
 import cv2
@@ -348,6 +349,13 @@ def test_cache_round_trip_and_key(tmp_path: Path) -> None:
     assert np.array_equal(again.masks, first.masks)
     assert again.meta["params_hash"] == key.params_hash
     assert stage.run(frames, episode="bridge/episode_3", camera="image_0").meta == again.meta  # from the cache
+    with zipfile.ZipFile(cache.path(key)) as archive:  # deflated, at the cache's level
+        assert {i.compress_type for i in archive.infolist()} == {zipfile.ZIP_DEFLATED}
+    # Entries written before the level was set (np.savez_compressed) still read.
+    with np.load(cache.path(key)) as data:
+        entry = {name: data[name] for name in data.files}
+    np.savez_compressed(cache.path(key), **entry)
+    assert np.array_equal(cache.read(key).background, first.background) and cache.read(key).meta == again.meta
 
     other = BackgroundStage(segmenter=MovingForegroundSegmenter(low_threshold=8.0), cache=cache)
     assert other.key("bridge/episode_3", "image_0") != key
