@@ -7,7 +7,7 @@ import json
 import os
 import re
 import uuid
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 
 import numpy as np
@@ -34,10 +34,12 @@ def content_key(meta: dict, arrays: Iterable[np.ndarray] = ()) -> str:
     return digest.hexdigest()[:16]
 
 
-def pixels_key(real: dict[str, np.ndarray], backgrounds: dict[str, np.ndarray]) -> str:
-    """The content key of an episode's frames and backgrounds, cameras in name order: the part of a cache key that
-    hashes pixels (tens of MB an episode, ~0.15 s a camera), computed once by a caller whose caches all read them."""
-    return content_key({"cameras": sorted(real)}, [a for name in sorted(real) for a in (real[name], backgrounds[name])])
+def pixels_key(real: Mapping[str, np.ndarray], backgrounds: Mapping[str, np.ndarray], cameras: Iterable[str]) -> str:
+    """The content key of an episode's frames and backgrounds of ``cameras`` (in name order): the part of a cache
+    key that hashes pixels (tens of MB an episode, ~0.15 s a 640x480 camera), computed once by a caller whose
+    caches all read them."""
+    names = sorted(cameras)
+    return content_key({"cameras": names}, [a for name in names for a in (real[name], backgrounds[name])])
 
 
 def read_cached[T](path: Path, parse: Callable[[dict], T]) -> T | None:

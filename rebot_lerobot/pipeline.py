@@ -146,7 +146,7 @@ def process_episode(
         )  # fmt: skip
         cleaned = {n: b.background for n, b in removed.items()}
         # The frames are hashed once for both caches that read them (the table's and the light's).
-        pixels = pixels_key(real, cleaned) if config.table == "video" or config.light == "fit" else None
+        pixels = pixels_key(real, cleaned, cameras) if config.table == "video" or config.light == "fit" else None
         if config.table == "video":  # the real object is seen against a clean background
             table = episode_table(episode, real, cleaned, cameras, plan, config.cache_root / "tables", pixels=pixels)
             table_note = table.to_json()

@@ -349,7 +349,7 @@ def test_cache_round_trip_and_key(tmp_path: Path) -> None:
     assert np.array_equal(again.masks, first.masks)
     assert again.meta["params_hash"] == key.params_hash
     assert stage.run(frames, episode="bridge/episode_3", camera="image_0").meta == again.meta  # from the cache
-    with zipfile.ZipFile(cache.path(key)) as archive:  # deflated, at the cache's level
+    with zipfile.ZipFile(cache.path(key)) as archive:  # deflated (at NPZ_COMPRESS_LEVEL; np.load reads any level)
         assert {i.compress_type for i in archive.infolist()} == {zipfile.ZIP_DEFLATED}
     # Entries written before the level was set (np.savez_compressed) still read.
     with np.load(cache.path(key)) as data:

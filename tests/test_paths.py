@@ -35,12 +35,14 @@ def test_content_key_names_the_meta_and_the_bytes() -> None:
 def test_pixels_key_names_every_camera_frame_and_background() -> None:
     real = {"b": np.zeros((2, 4, 4, 3), np.uint8), "a": np.ones((2, 4, 4, 3), np.uint8)}
     backgrounds = {name: frames.copy() for name, frames in real.items()}
-    key = pixels_key(real, backgrounds)
-    assert key == pixels_key(dict(reversed(list(real.items()))), backgrounds)  # cameras in name order
+    key = pixels_key(real, backgrounds, ["a", "b"])
+    assert key == pixels_key(real, backgrounds, ["b", "a"])  # cameras in name order
     for which in ("real", "background"):
         changed = {name: frames.copy() for name, frames in (real if which == "real" else backgrounds).items()}
         changed["b"][1, 3, 3, 2] = 9
         args = (changed, backgrounds) if which == "real" else (real, changed)
-        assert pixels_key(*args) != key, which
+        assert pixels_key(*args, ["a", "b"]) != key, which
     swapped = {"a": real["b"], "b": real["a"]}  # the same arrays under the other names
-    assert pixels_key(swapped, {"a": backgrounds["b"], "b": backgrounds["a"]}) != key
+    assert pixels_key(swapped, {"a": backgrounds["b"], "b": backgrounds["a"]}, ["a", "b"]) != key
+    extra = {**real, "wrist": np.full((2, 4, 4, 3), 7, np.uint8)}  # a camera not asked for is not read
+    assert pixels_key(extra, backgrounds, ["a", "b"]) == key != pixels_key(real, backgrounds, ["a"])

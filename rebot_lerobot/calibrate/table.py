@@ -283,7 +283,6 @@ def fit_table_height(
         grasp_pose: ``(4, 4)`` the tcp's pose (world) at the grasp.
         fingertip_z_m: Lowest fingertip point at the grasp, metres.
         config: Thresholds.
-        pixels: :func:`~rebot_lerobot.paths.pixels_key` of ``real`` and ``backgrounds``, when the caller has it.
     """
     config = config or TableFitConfig()
     points: list[_Point] = []
@@ -544,7 +543,8 @@ def episode_table(
         plan: The episode's replay plan (tracked joints, grasp and release).
         cache_dir: Cache folder (``ROOT/<episode>/<hash>.json``), or None.
         config: Thresholds.
-        pixels: :func:`~rebot_lerobot.paths.pixels_key` of ``real`` and ``backgrounds``, when the caller has it.
+        pixels: :func:`~rebot_lerobot.paths.pixels_key` of ``real`` and ``backgrounds`` in ``cameras``, when the
+            caller has it.
     """
     config = config or TableFitConfig()
     if episode.robot_type not in VIDEO_TABLE_ROBOTS:
@@ -553,7 +553,7 @@ def episode_table(
         return TableEstimate(None, float("nan"), float("nan"), 0, 0, float("nan"), reason)
     path = None
     if cache_dir is not None:
-        path = _cache_path(cache_dir, episode, pixels or pixels_key(real, backgrounds), cameras, plan, config)
+        path = _cache_path(cache_dir, episode, pixels or pixels_key(real, backgrounds, cameras), cameras, plan, config)
         cached = read_cached(path, TableEstimate.from_json)
         if cached is not None:
             return cached

@@ -112,15 +112,17 @@ def episode_light(
             :func:`~rebot_lerobot.calibrate.light.shadow_reference` of the real frames (the twin robot at every
             frame left out), so that a shadow the background kept is darkening again; else against
             ``backgrounds`` as they are.
-        pixels: :func:`~rebot_lerobot.paths.pixels_key` of ``real`` and ``backgrounds``, when the caller has it.
+        pixels: :func:`~rebot_lerobot.paths.pixels_key` of ``real`` and ``backgrounds`` in ``cameras``, when the
+            caller has it.
     """
     config = config or LightFitConfig()
     states_index = fit_states(len(episode.state), config.frames)
     picked = {name: [video_frame(int(s), cameras[name], len(real[name])) for s in states_index] for name in cameras}
     path = None
     if cache_dir is not None:
-        path = _cache_path(cache_dir, episode, pixels or pixels_key(real, backgrounds), cameras, picked, tracking,
-                           max_visual_faces, config, shadow_reference_frames)  # fmt: skip
+        pixels = pixels or pixels_key(real, backgrounds, cameras)
+        path = _cache_path(cache_dir, episode, pixels, cameras, picked, tracking, max_visual_faces, config,
+                           shadow_reference_frames)  # fmt: skip
         cached = read_cached(path, LightEstimate.from_json)
         if cached is not None:
             return cached
