@@ -349,8 +349,10 @@ def test_cache_round_trip_and_key(tmp_path: Path) -> None:
     assert np.array_equal(again.masks, first.masks)
     assert again.meta["params_hash"] == key.params_hash
     assert stage.run(frames, episode="bridge/episode_3", camera="image_0").meta == again.meta  # from the cache
-    with zipfile.ZipFile(cache.path(key)) as archive:  # deflated (at NPZ_COMPRESS_LEVEL; np.load reads any level)
-        assert {i.compress_type for i in archive.infolist()} == {zipfile.ZIP_DEFLATED}
+    with zipfile.ZipFile(cache.path(key)) as archive:  # compressed, not stored (its level is a speed choice)
+        members = archive.infolist()
+        assert {m.compress_type for m in members} == {zipfile.ZIP_DEFLATED}
+        assert sum(m.compress_size for m in members) < sum(m.file_size for m in members)
     # Entries written before the level was set (np.savez_compressed) still read.
     with np.load(cache.path(key)) as data:
         entry = {name: data[name] for name in data.files}

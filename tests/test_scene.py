@@ -141,6 +141,10 @@ def test_the_grasp_test_is_the_contact_by_contact_definition() -> None:
     seen: list[tuple[bool, bool]] = []
     env.replay(seed=0, frame_callback=lambda t, o: seen.append(
         (env.scene.object_in_gripper_contact(), _pinched_by_both_fingers(env.scene))))  # fmt: skip
+    events = env.plan.events
     env.close()
     assert all(fast == slow for fast, slow in seen)
-    assert 0 < sum(fast for fast, _ in seen) < len(seen)  # both answers occur: grasped and not
+    grasped = [fast for fast, _ in seen]
+    # Held over the carry (the gripper closes over the frame before its signal's grasp), free before and after.
+    assert all(grasped[events.t_grasp + 1 : (events.t_grasp + events.t_release) // 2 + 1])
+    assert not any(grasped[: events.t_grasp - 2]) and not any(grasped[events.t_release :])
