@@ -16,10 +16,12 @@ from rebot_lerobot.sinks.lerobot import (
     DatasetSpec,
     LeRobotSink,
     VideoSettings,
+    encoder_queue_frames,
     episode_frames,
     is_lerobot_dataset,
     read_provenance,
     staging_dir_for,
+    video_frame_counts,
 )
 from rebot_lerobot.sources.samples import SamplesSource
 from tests.helpers import psnr
@@ -280,3 +282,37 @@ def test_the_keyframe_interval_reaches_the_video(bridge_samples: Path, tmp_path:
     (video,) = (tmp_path / "ds" / "videos").rglob("*.mp4")
     keyframes = _keyframe_positions(video)
     assert len(keyframes) > 2 and set(np.diff(keyframes)) == {gop}
+
+
+def _drop_last_frame(video: Path) -> None:
+    """Rewrite ``video`` without its last frame (stream copy: the other frames' packets as they were)."""
+    import av
+
+    shorter = video.with_name("shorter.mp4")
+    with av.open(str(video)) as source, av.open(str(shorter), "w") as target:
+        stream_in = source.streams.video[0]
+        stream_out = target.add_stream_from_template(stream_in)
+        packets = [p for p in source.demux(stream_in) if p.size]
+        for packet in packets[:-1]:
+            packet.stream = stream_out
+            target.mux(packet)
+    shorter.replace(video)
+
+
+def test_a_video_short_of_its_rows_is_refused(bridge_samples: Path, tmp_path: Path) -> None:
+    """What lerobot's streaming encoder leaves when it drops a frame (its queue full for 0.1 s): the shard's
+    video one frame short of its rows. The shard is refused, not kept as a dataset that loads."""
+    episode = SamplesSource(bridge_samples).load(0)
+    assert encoder_queue_frames(episode.length) >= max(episode.length, 30)
+    sink = LeRobotSink(tmp_path / "ds", video=FAST)
+    with pytest.raises(SinkError, match=rf"holds {episode.length - 1} frames for {episode.length} rows"):
+        with sink.shard(0) as shard:
+            shard.add(episode, 0)
+            (video,) = shard.path.rglob("*.mp4")
+            assert video_frame_counts(shard.path) == {"observation.images.image_0": episode.length}
+            _drop_last_frame(video)
+            assert video_frame_counts(shard.path) == {"observation.images.image_0": episode.length - 1}
+    assert sink.finished_orders() == [] and list(sink.shards_dir.iterdir()) == []
+    sink.write(episode, 0)  # written whole, it is kept
+    assert sink.finalize() == tmp_path / "ds"
+    assert video_frame_counts(tmp_path / "ds") == {"observation.images.image_0": episode.length}

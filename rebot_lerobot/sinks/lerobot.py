@@ -53,6 +53,52 @@ STAGING_SUFFIX = ".rebot-partial"
 SHARD_MARKER = "rebot_shard.json"
 PROVENANCE_FILE = "meta/rebot_episodes.jsonl"
 """Per-episode provenance of the final dataset, one JSON object per line, in episode order."""
+LEROBOT_ENCODER_QUEUE_FRAMES = 30
+"""lerobot's default ``encoder_queue_maxsize``: frames buffered per camera for its streaming encoder."""
+
+
+def encoder_queue_frames(num_frames: int) -> int:
+    """Frames the streaming encoder may buffer per camera for episodes of ``num_frames``: a whole episode.
+
+    lerobot's streaming encoder takes each frame into a queue and, when the queue stays full for 0.1 s,
+    drops the frame with a warning and goes on. An episode's frames are all in memory here and come far
+    faster than they are encoded, so with lerobot's 30 a slow moment of the encoder (a loaded machine) cost
+    frames: a lab Panda episode's video was written with 31 of its 32 frames, and the dataset loaded until
+    ``lerobot-train`` read past the end (every frame after the gap shifted against its action). A queue that
+    holds the whole episode never fills; it costs at most a copy of the episode's frames, briefly.
+    """
+    return max(LEROBOT_ENCODER_QUEUE_FRAMES, int(num_frames))
+
+
+def video_frame_counts(root: Path) -> dict[str, int]:
+    """Per video feature of the LeRobot dataset at ``root``, the frames its MP4 files hold (from their index)."""
+    import av
+
+    counts: dict[str, int] = {}
+    for folder in sorted(p for p in (Path(root) / "videos").glob("*") if p.is_dir()):
+        total = 0
+        for video in sorted(folder.rglob("*.mp4")):
+            with av.open(str(video)) as container:
+                stream = container.streams.video[0]
+                total += stream.frames or sum(1 for _ in container.demux(stream) if _.size)
+        counts[folder.name] = total
+    return counts
+
+
+def check_video_frames(root: Path, expected: int, what: str) -> None:
+    """Raise :class:`SinkError` unless every video feature of the dataset at ``root`` holds ``expected`` frames.
+
+    A video short of its rows loads as a dataset and fails (or, with a gap inside, feeds shifted frames) only
+    when a reader reaches the gap, so the writer checks the frame counts before a shard or dataset is kept.
+
+    Args:
+        root: A LeRobot dataset folder.
+        expected: Its rows (frames of every episode).
+        what: What it is, and what becomes of it, for the message.
+    """
+    for key, count in video_frame_counts(root).items():
+        if count != expected:
+            raise SinkError(f"{what}: the video of {key} holds {count} frames for {expected} rows")
 
 
 @contextmanager
@@ -464,6 +510,8 @@ class LeRobotSink:
             check = LeRobotDataset(self.repo_id, root=assembling)
             if check.meta.total_episodes != len(records):
                 raise SinkError(f"merged dataset holds {check.meta.total_episodes} episodes, expected {len(records)}")
+            frames = sum(int(r["num_frames"]) for r in records)
+            check_video_frames(assembling, frames, f"merged dataset {assembling} (not moved to {self.out})")
         except SinkError:
             raise
         except Exception as exc:  # lerobot raises many kinds; any of them means "not valid"
@@ -525,6 +573,9 @@ class ShardWriter:
                         # Frames go to the encoder as they come (no PNG per frame, no second pass to read them
                         # back): the same decoded frames, 3.5x faster on 120 Bridge frames at 640x480.
                         streaming_encoding=True,
+                        # A shard holds one source episode's variants, all as long as the first; a longer
+                        # episode could lose frames again, which commit's frame check refuses.
+                        encoder_queue_maxsize=encoder_queue_frames(episode.length),
                     )
                 count = 0
                 for frame in episode_frames(episode, spec):
@@ -568,6 +619,8 @@ class ShardWriter:
                 with ffmpeg_errors_only():
                     self._dataset.finalize()  # type: ignore[attr-defined]
                 self._dataset = None
+                frames = sum(int(r["num_frames"]) for r in self.records)
+                check_video_frames(self.path, frames, f"shard {self.final.name} (discarded: --resume writes it again)")
             self.path.mkdir(parents=True, exist_ok=True)  # a shard of skipped positions only
             write_json_atomic(self.path / SHARD_MARKER, {"episodes": self.records, "skipped": self.skipped})
             self.sink._move_shard_into_place(self.path, self.final)
