@@ -8,7 +8,14 @@ import json
 import numpy as np
 import pytest
 
-from rebot_lerobot.calibrate.light import CameraShade, LightEstimate, LightFitConfig, ShadowEvidence, shadow_reference
+from rebot_lerobot.calibrate.light import (
+    CameraShade,
+    LightEstimate,
+    LightFitConfig,
+    ShadowEvidence,
+    core_strength,
+    shadow_reference,
+)
 from rebot_lerobot.episode import Episode
 from rebot_lerobot.frames import ArrayFrames
 from rebot_lerobot.labscene import ORIGINAL_OBJECTS, WIDOWX, lab_episode, lab_layout, render_lab_episode, scaled_layout
@@ -189,3 +196,26 @@ def test_a_shadow_the_background_kept_is_darkening_against_the_reference() -> No
     assert np.all(reference >= backgrounds)  # it only raises
     with pytest.raises(ValueError, match="differ"):
         shadow_reference(frames, backgrounds[:5], removed)
+
+
+def test_the_strength_is_the_darkened_core_not_the_average_with_what_is_not_seen() -> None:
+    """A shadow of strength 0.4 whose core the evidence sees on 18 of its 40 columns (the rest: a static link's
+    shadow the reference kept, darkening 0): least squares gives 0.19, the core's darkened pixels 0.4."""
+    rng = np.random.default_rng(1)
+    n, h, w = 4, 60, 80
+    coverage = np.zeros((n, h, w), dtype=np.float32)
+    coverage[:, 20:40, 20:60] = 1.0
+    coverage[:, 18:20, 20:60] = 0.5  # a penumbra rim, outside the core
+    darkening = np.clip(rng.normal(0.0, 0.01, (n, h, w)), 0, 1).astype(np.float32)
+    seen = coverage > 0
+    seen[:, 20:40, 20:42] = False  # 22 of the core's 40 columns hold a shadow the reference kept
+    darkening[seen] = np.clip(0.4 * coverage[seen] + rng.normal(0.0, 0.02, int(seen.sum())), 0, 1)
+    valid = np.ones((n, h, w), dtype=bool)
+    least_squares = float((darkening * coverage).sum() / (coverage * coverage).sum())
+    assert least_squares < 0.25
+    assert core_strength(darkening, valid, coverage, 0.05, 0.9, 50) == pytest.approx(0.4, abs=0.01)
+    # Too few darkened core pixels (outside the valid ones): no answer, the caller keeps least squares
+    few = np.zeros_like(valid)
+    few[0, 20:25, 50:55] = True
+    assert core_strength(darkening, few, coverage, 0.05, 0.9, 50) is None
+    assert core_strength(np.zeros_like(darkening), valid, coverage, 0.05, 0.9, 50) is None

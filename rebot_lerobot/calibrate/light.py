@@ -14,7 +14,10 @@ the original object, moved, does not) and outside the twin robot (dilated: the r
 robot itself is there). Model: ``d = strength * blur(coverage, softness)``; for a given light the best
 strength is a least-squares one and the score is the fraction of the darkening's energy the model
 explains, ``explained = (sum d p)^2 / (sum p^2 sum d^2)``. Search: a grid of directions at one distance,
-then a pattern search over azimuth, elevation and distance. A light is used only when it explains at
+then a pattern search over azimuth, elevation and distance. The found light's strength per camera is then
+the median darkening where its shadow is full and the frame is darkened at all (:func:`core_strength`):
+the least-squares one also averages in, as no darkening, the shadow the evidence cannot see (that of links
+that never move lies in every frame, so the reference keeps it). A light is used only when it explains at
 least ``min_explained`` and darkens by at least ``min_strength`` (diffuse lighting, or a camera so wrong
 that no shadow lines up, gives no cast shadow: the contact shadow alone, as before).
 """
@@ -56,6 +59,9 @@ class LightFitConfig:
         starts: Local searches, from the best grid lights a grid step or more apart (the score has more
             than one basin: a far, blurred light lines up roughly with a shadow a near, sharp one fits).
         dilate_fraction: Twin robot mask dilation, fraction of the working width (the real robot's rim).
+        core_coverage: A pixel is in the shadow's core where the blurred shadow covers it this much (0..1).
+        core_min_pixels: Darkened core pixels (over the frames) needed for :func:`core_strength`; with fewer
+            the least-squares strength stays.
     """
 
     width_px: int = 160
@@ -71,6 +77,8 @@ class LightFitConfig:
     max_refinements: int = 16
     starts: int = 3
     dilate_fraction: float = 0.03
+    core_coverage: float = 0.9
+    core_min_pixels: int = 50
 
     def __post_init__(self) -> None:
         if self.width_px < 32 or self.frames < 1 or self.light_size_px < 16:
@@ -285,6 +293,37 @@ def shadow_reference(
     return np.where((shown >= min_frames)[None, :, :, None], raised, backgrounds)
 
 
+def core_strength(
+    darkening: np.ndarray,
+    valid: np.ndarray,
+    coverage: np.ndarray,
+    min_strength: float,
+    core_coverage: float,
+    min_pixels: int,
+) -> float | None:
+    """A shadow's strength (0..1) from the darkening inside its core, or None where too little of it is seen.
+
+    Where a light's shadow is full, the real frame is darkened by the strength, or not at all where the
+    evidence cannot see that shadow: the reference keeps the shadow of links that never move (it lies there in
+    every frame), and a shadow a little misplaced misses at its edges. The darkening there is two clusters,
+    zero and the strength, and a least-squares fit lands between them (lab Panda, scene 0, the camera its
+    static links shadow most: 0.19-0.24 where the true shadow darkens by 0.39; half or more of its core pixels
+    read no darkening). The median over the darkened core pixels is the strength's cluster.
+
+    Args:
+        darkening: ``(n, h, w)`` observed darkening, 0..1 (:func:`darkening_evidence`).
+        valid: ``(n, h, w)`` bool where it counts.
+        coverage: ``(n, h, w)`` the light's blurred shadow at the same frames, 0..1.
+        min_strength: Darkening below this is not darkened.
+        core_coverage: Coverage from which a pixel is in the core.
+        min_pixels: Fewest darkened core pixels to answer from.
+    """
+    darkened = valid & (coverage >= core_coverage) & (darkening >= min_strength)
+    if int(darkened.sum()) < min_pixels:
+        return None
+    return float(np.median(darkening[darkened]))
+
+
 def workspace_sphere(scene: Scene, states: Sequence[mujoco.MjData], table_z_m: float) -> tuple[np.ndarray, float]:
     """Centre (on the table, metres) and radius (m) of a sphere holding every robot body over ``states``."""
     bodies = sorted(scene.robot_body_ids)
@@ -372,6 +411,17 @@ def fit_light(
         if score(*light) >= config.min_explained / 2:
             light = max((_pattern_search(start, score, config) for start in starts), key=lambda c: score(*c))
     explained, shades = scores[_light_key(*light)]
+    if explained >= config.min_explained:
+        with stage("light fit"):
+            view = caster.view(light_position(target, *light), target)
+            masks = [caster.light_mask(view, state) for state in states]
+            for name, (part, _least_squares, softness) in shades.items():
+                coverage = np.stack([cv2.GaussianBlur(caster.cast(view, name, mask=m, width=config.width_px), (0, 0),
+                                                      softness) for m in masks])  # fmt: skip
+                core = core_strength(observed[name][0], observed[name][1], coverage, config.min_strength,
+                                     config.core_coverage, config.core_min_pixels)  # fmt: skip
+                if core is not None:
+                    shades[name] = (part, core, softness)
     search = {
         "azimuth_deg": round(float(light[0]) % 360.0, 2),
         "elevation_deg": round(float(light[1]), 2),
