@@ -415,7 +415,9 @@ def fit_light(
         with stage("light fit"):
             view = caster.view(light_position(target, *light), target)
             masks = [caster.light_mask(view, state) for state in states]
-            for name, (part, _least_squares, softness) in shades.items():
+            for name, (part, least_squares, softness) in shades.items():
+                if least_squares < config.min_strength:
+                    continue  # which cameras are shaded stays the least-squares fit's call
                 coverage = np.stack([cv2.GaussianBlur(caster.cast(view, name, mask=m, width=config.width_px), (0, 0),
                                                       softness) for m in masks])  # fmt: skip
                 core = core_strength(observed[name][0], observed[name][1], coverage, config.min_strength,
