@@ -82,6 +82,12 @@ def test_masks_and_hidden_table_and_depth() -> None:
     assert np.isfinite(full["depth"]).all() and 0.1 < np.median(full["depth"]) < 2.0
     colour_only = scene.render("image_0", masks=False)
     assert set(colour_only) == {"rgb"} and np.array_equal(colour_only["rgb"], full["rgb"])
+    # Masks alone come from a renderer without multisampling: the same masks as the multisampled one's
+    masks_only = scene.render("image_0", rgb=False)
+    assert set(masks_only) == {"robot_mask", "object_mask", "container_mask"}
+    for key in masks_only:
+        assert np.array_equal(masks_only[key], full[key]), key
+    assert set(scene._renderers) == {(120, 160), (120, 160, 0)}
     scene.close()
 
 
