@@ -305,13 +305,13 @@ def test_a_video_short_of_its_rows_is_refused(bridge_samples: Path, tmp_path: Pa
     episode = SamplesSource(bridge_samples).load(0)
     assert encoder_queue_frames(episode.length) >= max(episode.length, 30)
     sink = LeRobotSink(tmp_path / "ds", video=FAST)
-    with pytest.raises(SinkError, match=rf"holds {episode.length - 1} frames for {episode.length} rows"):
-        with sink.shard(0) as shard:
-            shard.add(episode, 0)
-            (video,) = shard.path.rglob("*.mp4")
-            assert video_frame_counts(shard.path) == {"observation.images.image_0": episode.length}
-            _drop_last_frame(video)
-            assert video_frame_counts(shard.path) == {"observation.images.image_0": episode.length - 1}
+    short = rf"holds {episode.length - 1} frames for {episode.length} rows"
+    with pytest.raises(SinkError, match=short), sink.shard(0) as shard:
+        shard.add(episode, 0)
+        (video,) = shard.path.rglob("*.mp4")
+        assert video_frame_counts(shard.path) == {"observation.images.image_0": episode.length}
+        _drop_last_frame(video)
+        assert video_frame_counts(shard.path) == {"observation.images.image_0": episode.length - 1}
     assert sink.finished_orders() == [] and list(sink.shards_dir.iterdir()) == []
     sink.write(episode, 0)  # written whole, it is kept
     assert sink.finalize() == tmp_path / "ds"

@@ -307,8 +307,8 @@ def core_strength(
     evidence cannot see that shadow: the reference keeps the shadow of links that never move (it lies there in
     every frame), and a shadow a little misplaced misses at its edges. The darkening there is two clusters,
     zero and the strength, and a least-squares fit lands between them (lab Panda, scene 0, the camera its
-    static links shadow most: 0.19-0.24 where the true shadow darkens by 0.39; half or more of its core pixels
-    read no darkening). The median over the darkened core pixels is the strength's cluster.
+    static links shadow most: 0.19-0.24 where the true shadow darkens by 0.39; 38-52 % of its core pixels read
+    no darkening). The median over the darkened core pixels is the strength's cluster.
 
     Args:
         darkening: ``(n, h, w)`` observed darkening, 0..1 (:func:`darkening_evidence`).

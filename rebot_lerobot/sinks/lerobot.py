@@ -80,7 +80,7 @@ def video_frame_counts(root: Path) -> dict[str, int]:
         for video in sorted(folder.rglob("*.mp4")):
             with av.open(str(video)) as container:
                 stream = container.streams.video[0]
-                total += stream.frames or sum(1 for _ in container.demux(stream) if _.size)
+                total += stream.frames or sum(1 for packet in container.demux(stream) if packet.size)
         counts[folder.name] = total
     return counts
 
