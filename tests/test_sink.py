@@ -16,12 +16,13 @@ from rebot_lerobot.sinks.lerobot import (
     DatasetSpec,
     LeRobotSink,
     VideoSettings,
-    encoder_queue_frames,
+    encoder_queues,
     episode_frames,
     is_lerobot_dataset,
     read_provenance,
     staging_dir_for,
     video_frame_counts,
+    wait_for_encoder,
 )
 from rebot_lerobot.sources.samples import SamplesSource
 from tests.helpers import psnr
@@ -303,7 +304,6 @@ def test_a_video_short_of_its_rows_is_refused(bridge_samples: Path, tmp_path: Pa
     """What lerobot's streaming encoder leaves when it drops a frame (its queue full for 0.1 s): the shard's
     video one frame short of its rows. The shard is refused, not kept as a dataset that loads."""
     episode = SamplesSource(bridge_samples).load(0)
-    assert encoder_queue_frames(episode.length) >= max(episode.length, 30)
     sink = LeRobotSink(tmp_path / "ds", video=FAST)
     short = rf"holds {episode.length - 1} frames for {episode.length} rows"
     with pytest.raises(SinkError, match=short), sink.shard(0) as shard:
@@ -316,3 +316,27 @@ def test_a_video_short_of_its_rows_is_refused(bridge_samples: Path, tmp_path: Pa
     sink.write(episode, 0)  # written whole, it is kept
     assert sink.finalize() == tmp_path / "ds"
     assert video_frame_counts(tmp_path / "ds") == {"observation.images.image_0": episode.length}
+
+
+def test_the_writer_waits_on_the_encoders_own_queues(bridge_samples: Path, tmp_path: Path) -> None:
+    """The writer paces itself on lerobot's streaming-encoder queues (private in lerobot 0.6.1): they are
+    found during an episode, one per camera, and a wait returns at once while they have room."""
+    episode = SamplesSource(bridge_samples).load(0)
+    spec = DatasetSpec.from_episode(episode, "local/paced")
+    dataset = LeRobotDataset.create(
+        repo_id="local/paced", fps=spec.fps, root=tmp_path / "paced", robot_type=spec.robot_type, use_videos=True,
+        features={k: {**v, "shape": tuple(v["shape"])} for k, v in spec.features.items()},
+        rgb_encoder=FAST.encoder(480), streaming_encoding=True,
+    )  # fmt: skip
+    assert encoder_queues(dataset) == []  # no episode yet
+    frames = list(episode_frames(episode, spec))
+    dataset.add_frame(frames[0])
+    (frame_queue,) = encoder_queues(dataset)
+    assert frame_queue.maxsize == 30
+    for frame in frames[1:]:
+        wait_for_encoder(dataset, timeout_s=5.0)
+        assert not frame_queue.full()
+        dataset.add_frame(frame)
+    dataset.save_episode()
+    dataset.finalize()
+    assert video_frame_counts(tmp_path / "paced") == {"observation.images.image_0": episode.length}

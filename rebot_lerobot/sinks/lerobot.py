@@ -30,6 +30,7 @@ import errno
 import json
 import logging
 import os
+import queue
 import shutil
 import time
 import uuid
@@ -53,21 +54,37 @@ STAGING_SUFFIX = ".rebot-partial"
 SHARD_MARKER = "rebot_shard.json"
 PROVENANCE_FILE = "meta/rebot_episodes.jsonl"
 """Per-episode provenance of the final dataset, one JSON object per line, in episode order."""
-LEROBOT_ENCODER_QUEUE_FRAMES = 30
-"""lerobot's default ``encoder_queue_maxsize``: frames buffered per camera for its streaming encoder."""
+ENCODER_WAIT_S = 120.0
+"""Longest wait for the streaming encoder to take a frame (seconds); lerobot's own close waits as long."""
 
 
-def encoder_queue_frames(num_frames: int) -> int:
-    """Frames the streaming encoder may buffer per camera for episodes of ``num_frames``: a whole episode.
+def encoder_queues(dataset: object) -> list[queue.Queue]:
+    """The per-camera frame queues of a LeRobot dataset's streaming encoder during an episode ([] otherwise).
 
-    lerobot's streaming encoder takes each frame into a queue and, when the queue stays full for 0.1 s,
-    drops the frame with a warning and goes on. An episode's frames are all in memory here and come far
-    faster than they are encoded, so with lerobot's 30 a slow moment of the encoder (a loaded machine) cost
-    frames: a lab Panda episode's video was written with 31 of its 32 frames, and the dataset loaded until
-    ``lerobot-train`` read past the end (every frame after the gap shifted against its action). A queue that
-    holds the whole episode never fills; it costs at most a copy of the episode's frames, briefly.
+    lerobot 0.6.1's private ``writer._streaming_encoder._frame_queues`` (the version ``pyproject.toml`` pins;
+    ``tests/test_sink.py`` checks they are found, so an upgrade that moves them fails a test, not a dataset).
     """
-    return max(LEROBOT_ENCODER_QUEUE_FRAMES, int(num_frames))
+    encoder = getattr(getattr(dataset, "writer", None), "_streaming_encoder", None)
+    return list(getattr(encoder, "_frame_queues", {}).values())
+
+
+def wait_for_encoder(dataset: object, timeout_s: float = ENCODER_WAIT_S) -> None:
+    """Return once every camera's streaming-encoder queue has room for a frame (or after ``timeout_s``).
+
+    lerobot's ``StreamingVideoEncoder.feed_frame`` puts each frame into a per-camera queue of 30 with a 0.1 s
+    timeout and, when the queue stays full, drops the frame with a warning and goes on. An episode's frames
+    are all in memory here and come far faster than they are encoded, so a slow moment of the encoder (a loaded
+    machine) cost frames: a lab Panda episode's video was written with 31 of its 32 frames, a dataset that
+    loaded until a reader reached the gap. Waiting here before each frame, its put never meets a full queue;
+    the memory stays lerobot's 30 frames a camera. An encoder thread that died is not waited for (lerobot's
+    next put raises).
+    """
+    encoder = getattr(getattr(dataset, "writer", None), "_streaming_encoder", None)
+    threads = list(getattr(encoder, "_threads", {}).values())
+    queues = encoder_queues(dataset)
+    deadline = time.monotonic() + timeout_s
+    while any(q.full() for q in queues) and all(t.is_alive() for t in threads) and time.monotonic() < deadline:
+        time.sleep(0.002)
 
 
 def video_frame_counts(root: Path) -> dict[str, int]:
@@ -573,12 +590,10 @@ class ShardWriter:
                         # Frames go to the encoder as they come (no PNG per frame, no second pass to read them
                         # back): the same decoded frames, 3.5x faster on 120 Bridge frames at 640x480.
                         streaming_encoding=True,
-                        # A shard holds one source episode's variants, all as long as the first; a longer
-                        # episode could lose frames again, which commit's frame check refuses.
-                        encoder_queue_maxsize=encoder_queue_frames(episode.length),
                     )
                 count = 0
                 for frame in episode_frames(episode, spec):
+                    wait_for_encoder(self._dataset)  # lerobot drops a frame it cannot queue within 0.1 s
                     self._dataset.add_frame(frame)  # type: ignore[attr-defined]
                     count += 1
                 self._dataset.save_episode()  # type: ignore[attr-defined]
