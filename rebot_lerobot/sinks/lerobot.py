@@ -58,14 +58,16 @@ ENCODER_WAIT_S = 120.0
 """Longest wait for the streaming encoder to take a frame (seconds); lerobot's own close waits as long."""
 
 
-def encoder_queues(dataset: object) -> list[queue.Queue]:
-    """The per-camera frame queues of a LeRobot dataset's streaming encoder during an episode ([] otherwise).
+def _streaming_encoder(dataset: object) -> object | None:
+    """A LeRobot dataset's streaming encoder: lerobot 0.6.1's private ``writer._streaming_encoder`` (the version
+    ``pyproject.toml`` pins; ``tests/test_sink.py`` checks its queues are found, so an upgrade that moves them
+    fails a test, not a dataset)."""
+    return getattr(getattr(dataset, "writer", None), "_streaming_encoder", None)
 
-    lerobot 0.6.1's private ``writer._streaming_encoder._frame_queues`` (the version ``pyproject.toml`` pins;
-    ``tests/test_sink.py`` checks they are found, so an upgrade that moves them fails a test, not a dataset).
-    """
-    encoder = getattr(getattr(dataset, "writer", None), "_streaming_encoder", None)
-    return list(getattr(encoder, "_frame_queues", {}).values())
+
+def encoder_queues(dataset: object) -> list[queue.Queue]:
+    """The per-camera frame queues of a LeRobot dataset's streaming encoder during an episode ([] otherwise)."""
+    return list(getattr(_streaming_encoder(dataset), "_frame_queues", {}).values())
 
 
 def wait_for_encoder(dataset: object, timeout_s: float = ENCODER_WAIT_S) -> None:
@@ -79,8 +81,7 @@ def wait_for_encoder(dataset: object, timeout_s: float = ENCODER_WAIT_S) -> None
     the memory stays lerobot's 30 frames a camera. An encoder thread that died is not waited for (lerobot's
     next put raises).
     """
-    encoder = getattr(getattr(dataset, "writer", None), "_streaming_encoder", None)
-    threads = list(getattr(encoder, "_threads", {}).values())
+    threads = list(getattr(_streaming_encoder(dataset), "_threads", {}).values())
     queues = encoder_queues(dataset)
     deadline = time.monotonic() + timeout_s
     while any(q.full() for q in queues) and all(t.is_alive() for t in threads) and time.monotonic() < deadline:
