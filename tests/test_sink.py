@@ -320,7 +320,9 @@ def test_a_video_short_of_its_rows_is_refused(bridge_samples: Path, tmp_path: Pa
 
 def test_the_writer_waits_on_the_encoders_own_queues(bridge_samples: Path, tmp_path: Path) -> None:
     """The writer paces itself on lerobot's streaming-encoder queues (private in lerobot 0.6.1): they are
-    found during an episode, one per camera, and a wait returns at once while they have room."""
+    found during an episode, one per camera with lerobot's 30 frames, and are gone once it is saved. (That a
+    wait holds back a frame while a queue is full is not shown here: the encoder cannot be made slow on demand,
+    and a 12-frame episode never fills 30.)"""
     episode = SamplesSource(bridge_samples).load(0)
     spec = DatasetSpec.from_episode(episode, "local/paced")
     dataset = LeRobotDataset.create(
@@ -335,8 +337,8 @@ def test_the_writer_waits_on_the_encoders_own_queues(bridge_samples: Path, tmp_p
     assert frame_queue.maxsize == 30
     for frame in frames[1:]:
         wait_for_encoder(dataset, timeout_s=5.0)
-        assert not frame_queue.full()
         dataset.add_frame(frame)
     dataset.save_episode()
+    assert encoder_queues(dataset) == []  # between episodes a wait has nothing to wait on
     dataset.finalize()
     assert video_frame_counts(tmp_path / "paced") == {"observation.images.image_0": episode.length}

@@ -16,8 +16,8 @@ strength is a least-squares one and the score is the fraction of the darkening's
 explains, ``explained = (sum d p)^2 / (sum p^2 sum d^2)``. Search: a grid of directions at one distance,
 then a pattern search over azimuth, elevation and distance. The found light's strength per camera is then
 the median darkening where its shadow is full and the frame is darkened at all (:func:`core_strength`):
-the least-squares one also averages in, as no darkening, the shadow the evidence cannot see (that of links
-that never move lies in every frame, so the reference keeps it). A light is used only when it explains at
+the least-squares one also averages in, as no darkening, the shadow the evidence cannot see (most likely that
+of links that never move: it lies in every frame, so the reference keeps it). A light is used only when it explains at
 least ``min_explained`` and darkens by at least ``min_strength`` (diffuse lighting, or a camera so wrong
 that no shadow lines up, gives no cast shadow: the contact shadow alone, as before).
 """
@@ -304,8 +304,9 @@ def core_strength(
     """A shadow's strength (0..1) from the darkening inside its core, or None where too little of it is seen.
 
     Where a light's shadow is full, the real frame is darkened by the strength, or not at all where the
-    evidence cannot see that shadow: the reference keeps the shadow of links that never move (it lies there in
-    every frame), and a shadow a little misplaced misses at its edges. The darkening there is two clusters,
+    evidence cannot see that shadow: most likely where the reference keeps the shadow of links that never move
+    (it lies there in every frame; not mapped pixel by pixel), and where a shadow a little misplaced misses at
+    its edges. The darkening there is two clusters,
     zero and the strength, and a least-squares fit lands between them (lab Panda, scene 0, the camera its
     static links shadow most: 0.19-0.24 where the true shadow darkens by 0.39; 38-52 % of its core pixels read
     no darkening). The median over the darkened core pixels is the strength's cluster.
