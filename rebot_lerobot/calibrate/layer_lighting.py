@@ -1,15 +1,24 @@
 """The intensities the sim layer is lit with, fitted to how the real robot looks in the video.
 
-The twin is drawn by three lights whose contributions add: the headlight's ambient term, the headlight's
-diffuse term (a light at the camera) and a key light (the fitted scene light when there is one, else the
-twin's default). A render is linear in their intensities, so with the robot rendered once per light at unit
-intensity (``B_ambient``, ``B_headlight``, ``B_key``), the intensities that make it look like the real robot
-solve a non-negative least-squares problem over the robot's pixels and channels:
-``min || a B_ambient + h B_headlight + k B_key - real ||^2`` with ``a, h, k >= 0``, one grey intensity per
-light (white lights: the real camera's white balance is the real camera's). Pixels are the twin
-robot's, eroded (its rim may show the real background where registration is a pixel off), in a few frames.
+The twin is drawn by four lights whose contributions add: the headlight's ambient term, the headlight's
+diffuse term (a light at the camera), a key light (the fitted scene light when there is one, else the
+twin's default) and an overhead light (directional, straight down: what a room's ceiling and walls give
+besides the one lamp that casts the shadow). A render is linear in their intensities, so with the robot
+rendered once per light at unit intensity (``B_ambient``, ``B_headlight``, ``B_key``, ``B_overhead``), the
+intensities that make it look like the real robot solve a non-negative least-squares problem over the
+robot's pixels and channels: ``min || a B_ambient + h B_headlight + k B_key + o B_overhead - real ||^2`` with
+``a, h, k, o >= 0``, one grey intensity per light (white lights: the real camera's white balance is the real
+camera's). Pixels are the twin robot's, eroded (its rim may show the real background where registration is a
+pixel off), in a few frames.
 
-The default lighting (ambient 0.4, headlight 0.5, key 0.5) lit the lab's white Panda too bright (robot +
+A fitted key casts shadows in the layer (``key_shadow``): the links it cannot reach are lit by the others only,
+as the real arm's are. Without them the lab Panda's robot + object region scored 19.3-23.2 dB against the truth
+with the true camera and motion; with the key's shadows alone 18.2-18.4 dB (the shaded links went black: the key
+was the only light that fit left to reach them); with the shadows and the overhead light 24.7-26.8 dB (ad hoc
+``/tmp/s23/light_model2.py``, episodes 0 and 1, both cameras). The twin's default key is not a light the video
+showed, so it casts none.
+
+The default lighting (ambient 0.4, headlight 0.5, key 0.5, overhead 0) lit the lab's white Panda too bright (robot +
 object region 11-14 dB against the truth); the fitted intensities are kept only when they fit the robot's
 pixels better than the default.
 """
@@ -40,6 +49,8 @@ class LayerLighting:
         rms_default: RMS error (0..255) of the default lighting over the fitted pixels.
         rms_fitted: RMS error of these intensities there.
         pixels: Robot pixels fitted (all cameras and frames).
+        overhead: Overhead light diffuse.
+        key_shadow: Whether the key casts shadows in the layer (it does where it is the fitted scene light).
     """
 
     ambient: tuple[float, float, float]
@@ -50,12 +61,15 @@ class LayerLighting:
     rms_default: float
     rms_fitted: float
     pixels: int
+    overhead: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    key_shadow: bool = False
 
     def apply(self, scene: Scene) -> None:
         """Light ``scene`` with these intensities (and move its key light, when fitted with one)."""
         scene.set_lighting(np.array(self.ambient), np.array(self.headlight), np.array(self.key),
                            None if self.key_position_m is None else np.array(self.key_position_m),
-                           None if self.key_target_m is None else np.array(self.key_target_m))  # fmt: skip
+                           None if self.key_target_m is None else np.array(self.key_target_m),
+                           np.array(self.overhead), self.key_shadow)  # fmt: skip
 
     def to_json(self) -> dict[str, object]:
         return asdict(self)
@@ -67,14 +81,15 @@ class LayerLighting:
 
         return cls(triple(data["ambient"]), triple(data["headlight"]), triple(data["key"]),  # type: ignore[arg-type]
                    triple(data.get("key_position_m")), triple(data.get("key_target_m")),
-                   float(data["rms_default"]), float(data["rms_fitted"]), int(data["pixels"]))  # fmt: skip
+                   float(data["rms_default"]), float(data["rms_fitted"]), int(data["pixels"]),
+                   triple(data.get("overhead")) or (0.0, 0.0, 0.0), bool(data.get("key_shadow", False)))  # fmt: skip
 
 
 def nonnegative_least_squares(basis: np.ndarray, target: np.ndarray) -> np.ndarray:
     """``x >= 0`` minimising ``|| basis @ x - target ||`` for a few unknowns (every active set tried).
 
     Args:
-        basis: ``(n, k)`` columns, ``k`` small (here 3).
+        basis: ``(n, k)`` columns, ``k`` small (here 4).
         target: ``(n,)``.
     """
     k = basis.shape[1]
@@ -107,7 +122,8 @@ def fit_layer_lighting(
         scene: The twin, robot only, with the cameras of ``frames`` registered to the video.
         states: The twin's states (``copy.copy(scene.data)``) at the frames.
         frames: Camera -> ``(n, H, W, 3)`` uint8 real frames at those states.
-        key_position_m: The scene's fitted light (world, metres), or None for the twin's default key.
+        key_position_m: The scene's fitted light (world, metres), or None for the twin's default key. A fitted
+            light casts shadows in the layer; the default key does not.
         key_target_m: What it is aimed at.
         erode_px: Erosion of the twin robot's mask, pixels.
 
@@ -118,19 +134,24 @@ def fit_layer_lighting(
     model, key_id = scene.model, scene.model.light("key").id
     own = (model.vis.headlight.ambient.copy(), model.vis.headlight.diffuse.copy(), model.light_diffuse[key_id].copy())
     own_position, own_direction = model.light_pos[key_id].copy(), model.light_dir[key_id].copy()
+    own_overhead = model.light_diffuse[model.light("overhead").id].copy()
+    own_shadow = bool(model.light_castshadow[key_id])
+    key_shadow = key_position_m is not None
     off, on = np.zeros(3), np.ones(3)
     # The unit lights with the key where the fit puts it; "default" is what the twin draws unfitted (its own
-    # intensities, its key where it was built), the figure a fit must beat.
-    bases = {"ambient": ((on, off, off), key_position_m), "headlight": ((off, on, off), key_position_m),
-             "key": ((off, off, on), key_position_m), "default": (TWIN_LIGHTING, None)}  # fmt: skip
+    # intensities, its key where it was built, no overhead light, no shadows), the figure a fit must beat.
+    bases = {"ambient": ((on, off, off, off), key_position_m), "headlight": ((off, on, off, off), key_position_m),
+             "key": ((off, off, on, off), key_position_m), "overhead": ((off, off, off, on), key_position_m),
+             "default": ((*TWIN_LIGHTING, off), None)}  # fmt: skip
     columns: dict[str, list[np.ndarray]] = {name: [] for name in bases}
     real_pixels: list[np.ndarray] = []
     try:
-        for name, (intensities, position) in bases.items():
+        for name, ((ambient, headlight, key, overhead), position) in bases.items():
+            lights = (np.asarray(ambient), np.asarray(headlight), np.asarray(key))
             if position is None:
-                scene.set_lighting(*(np.asarray(v) for v in intensities), own_position, own_position + own_direction)
+                scene.set_lighting(*lights, own_position, own_position + own_direction, np.asarray(overhead))
             else:
-                scene.set_lighting(*(np.asarray(v) for v in intensities), position, key_target_m)
+                scene.set_lighting(*lights, position, key_target_m, np.asarray(overhead), key_shadow)
             for state in states:  # a saved state holds the key light where it was when saved
                 state.light_xpos[key_id] = model.light_pos[key_id]
                 state.light_xdir[key_id] = model.light_dir[key_id]
@@ -142,14 +163,14 @@ def fit_layer_lighting(
                     if name == "ambient":
                         real_pixels.append(real[keep].astype(np.float64))
     finally:
-        scene.set_lighting(*own, own_position, own_position + own_direction)
+        scene.set_lighting(*own, own_position, own_position + own_direction, own_overhead, own_shadow)
     target = np.concatenate(real_pixels) if real_pixels else np.zeros((0, 3))
     if len(target) < 200:
         return None
     stacked = {name: np.concatenate(parts) for name, parts in columns.items()}
     # One grey intensity per light, over the three channels together: a per-channel fit on a dark robot turns
     # its material's tint into a colour cast on everything else (lab WidowX: ambient (0.28, 0.15, 0.15)).
-    basis = np.stack([stacked[n].ravel() for n in ("ambient", "headlight", "key")], axis=1)
+    basis = np.stack([stacked[n].ravel() for n in ("ambient", "headlight", "key", "overhead")], axis=1)
     weights = nonnegative_least_squares(basis, target.ravel())
     fitted = (basis @ weights).reshape(target.shape)
     rms_default = float(np.sqrt(np.mean((stacked["default"] - target) ** 2)))
@@ -160,9 +181,10 @@ def fit_layer_lighting(
     def triple(values: np.ndarray | None) -> tuple[float, float, float] | None:
         return None if values is None else tuple(round(float(v), 4) for v in values)  # type: ignore[return-value]
 
-    ambient, headlight, key = (triple(np.full(3, w)) for w in weights)
+    ambient, headlight, key, overhead = (triple(np.full(3, w)) for w in weights)
     return LayerLighting(
         ambient=ambient, headlight=headlight, key=key,  # type: ignore[arg-type]
         key_position_m=triple(key_position_m), key_target_m=triple(key_target_m),
         rms_default=round(rms_default, 3), rms_fitted=round(rms_fitted, 3), pixels=len(target),
+        overhead=overhead, key_shadow=bool(key_shadow and weights[2] > 0),  # type: ignore[arg-type]
     )  # fmt: skip

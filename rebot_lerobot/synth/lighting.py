@@ -65,7 +65,7 @@ def light_caster(
     return caster, caster.view(np.asarray(light.position_m), np.asarray(light.target_m))
 
 
-CACHE_VERSION = 5
+CACHE_VERSION = 6
 """Bumped when results change in ways the inputs and options do not capture."""
 
 logger = logging.getLogger(__name__)

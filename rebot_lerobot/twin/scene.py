@@ -123,9 +123,17 @@ def build_spec(config: SceneConfig) -> tuple[mujoco.MjSpec, RobotSpec, str]:
     spec.visual.global_.offwidth = max([640, *(c.width for c in config.cameras.values())])
     spec.visual.global_.offheight = max([480, *(c.height for c in config.cameras.values())])
 
+    # A 2048 map resolves 1.5 mm on the table from a light 1.5 m away, enough for the arm's self-shadows in a
+    # layer, at half the cost of MuJoCo's 4096 (640x480 layer: 10 -> 20 ms instead of 15 -> 34 ms, a CPU renderer).
+    spec.visual.quality.shadowsize = 2048
+
     world = spec.worldbody
     world.add_light(name="key", pos=[0.3, -0.3, 1.5], dir=[0, 0.2, -1], diffuse=list(key),
                     specular=[0.6 * k for k in key], castshadow=False)  # fmt: skip
+    # Light from the ceiling that no single lamp casts (rooms, windows, the walls' bounce): off in the twin as
+    # built; :mod:`rebot_lerobot.calibrate.layer_lighting` gives it an intensity where the real robot needs it.
+    world.add_light(name="overhead", type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, pos=[0, 0, 2], dir=[0, 0, -1],
+                    diffuse=[0.0] * 3, specular=[0.0] * 3, castshadow=False)  # fmt: skip
     half_x, half_y = (s / 2 for s in config.table_size_m)
     material = ""
     if config.table_texture:
@@ -301,14 +309,18 @@ class Scene:
     def set_lighting(
         self, ambient: np.ndarray, headlight: np.ndarray, key: np.ndarray,
         key_position_m: np.ndarray | None = None, key_target_m: np.ndarray | None = None,
+        overhead: np.ndarray | None = None, key_shadow: bool = False,
     ) -> None:  # fmt: skip
         """Set the intensities (RGB, each ``(3,)``) the scene is drawn with: the headlight's ambient and
-        diffuse terms and the ``key`` light's diffuse (its specular follows, at the build's 0.6 of it), and
-        optionally move the key light (to ``key_position_m``, aimed at ``key_target_m``; world, metres).
+        diffuse terms, the ``key`` light's diffuse (its specular follows, at the build's 0.6 of it) and the
+        ``overhead`` light's (directional, straight down; None: off), and optionally move the key light (to
+        ``key_position_m``, aimed at ``key_target_m``; world, metres).
 
         MuJoCo's lighting is a sum over these terms, so a render is linear in them below saturation
-        (:mod:`rebot_lerobot.calibrate.layer_lighting` fits them to the real robot's look). A moved key
-        reaches ``data`` at the next ``mj_forward`` / step, or now for ``self.data``.
+        (:mod:`rebot_lerobot.calibrate.layer_lighting` fits them to the real robot's look); with
+        ``key_shadow`` the key also shades what it cannot reach in :meth:`render_layer` (the arm's links on
+        each other and on the object: still linear, the key's term is zero there). A moved key reaches
+        ``data`` at the next ``mj_forward`` / step, or now for ``self.data``.
         """
         model = self.model
         model.vis.headlight.ambient[:] = np.asarray(ambient, dtype=np.float32)
@@ -316,6 +328,8 @@ class Scene:
         light = model.light("key").id
         model.light_diffuse[light] = np.asarray(key, dtype=np.float32)
         model.light_specular[light] = 0.6 * np.asarray(key, dtype=np.float32)
+        model.light_castshadow[light] = bool(key_shadow)
+        model.light_diffuse[model.light("overhead").id] = 0.0 if overhead is None else np.asarray(overhead, np.float32)
         if key_position_m is not None:
             target = np.asarray(key_position_m) if key_target_m is None else np.asarray(key_target_m)
             direction = target - np.asarray(key_position_m, dtype=np.float64)
@@ -442,7 +456,14 @@ class Scene:
         height, width = renderer.height, renderer.width
         rgb = np.empty((height, width, 3), dtype=np.uint8)
         depth_buffer = np.empty((height, width), dtype=np.float32)
-        mujoco.mjr_render(renderer._rect, renderer._scene, renderer._mjr_context)
+        # Shadows only where a light casts them (a fitted key, see set_lighting); the renderer is shared with
+        # the twin's other passes, which stay without.
+        flags = renderer.scene.flags
+        flags[mujoco.mjtRndFlag.mjRND_SHADOW] = bool(self.model.light_castshadow.any())
+        try:
+            mujoco.mjr_render(renderer._rect, renderer._scene, renderer._mjr_context)
+        finally:
+            flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
         mujoco.mjr_readPixels(rgb, depth_buffer, renderer._rect, renderer._mjr_context)
         rgb, depth_buffer = rgb[::-1], depth_buffer[::-1]  # OpenGL's rows run bottom-up
         drawn = depth_buffer > 0  # reversed z: the cleared far plane is 0
