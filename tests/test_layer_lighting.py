@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -77,4 +79,53 @@ def test_the_intensities_a_robot_was_lit_with_are_found() -> None:
         state.light_xdir[:] = scene.data.light_xdir
     default_frames = np.stack([scene.render_layer("image_0", data=s)[0] for s in states[:2]])
     assert fit_layer_lighting(scene, states[:2], {"image_0": default_frames}) is None
+    scene.close()
+
+
+@pytest.mark.robot_models
+def test_a_fitted_key_shades_the_links_it_cannot_reach() -> None:
+    """A robot lit by a shadow-casting lamp and light from above: the fit finds both, and the look needs the
+    shadows (the same intensities without them draw it worse)."""
+    camera = camera_preset("simplerenv_bridge").scaled(320, 240)
+    scene = Scene(SceneConfig("widowx_250s", {"image_0": camera}, max_visual_faces=2000))
+    key, target = np.array([0.0, -0.1, 1.6]), np.array([0.25, 0.0, 0.0])  # nearly overhead: links shade links
+    truth = (np.full(3, 0.2), np.full(3, 0.15), np.full(3, 0.6))
+    overhead = np.full(3, 0.4)
+    states = []
+    for qpos in ([0.0, -0.5, 0.6, 0.0, 0.8, 0.0], [0.3, 0.3, 0.0, 0.0, 1.2, 0.0], [-0.3, 0.4, -0.2, 0.0, 1.0, 0.3]):
+        scene.reset(np.array(qpos))
+        states.append(copy.copy(scene.data))
+    key_id = scene.model.light("key").id
+    built = scene.model.light_pos[key_id].copy(), scene.model.light_dir[key_id].copy()
+
+    def draw() -> list[tuple[np.ndarray, np.ndarray]]:
+        for state in states:
+            state.light_xpos[:] = scene.data.light_xpos
+            state.light_xdir[:] = scene.data.light_xdir
+        return [scene.render_layer("image_0", data=state) for state in states]
+
+    scene.set_lighting(*truth, key, target, overhead, key_shadow=True)
+    shaded = draw()
+    scene.set_lighting(*truth, key, target, overhead)
+    unshaded = draw()
+    # the poses do shade some of the robot's own pixels, and the renderer is left without shadows
+    for (lit, mask), (plain, _) in zip(shaded, unshaded, strict=True):
+        assert (np.abs(lit.astype(int) - plain.astype(int)).max(axis=-1)[mask] > 8).sum() > 100
+    assert not scene._renderer("image_0").scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW]
+    scene.set_lighting(*(np.array(v) for v in TWIN_LIGHTING), built[0], built[0] + built[1])
+    frames = np.stack([rgb for rgb, _ in shaded])
+    lighting = fit_layer_lighting(scene, states[:2], {"image_0": frames[:2]}, key, target)
+    assert lighting is not None and lighting.key_shadow and lighting.overhead[0] > 0.1
+    assert LayerLighting.from_json(lighting.to_json()) == lighting
+    assert not scene.model.light_castshadow[key_id]  # the fit leaves the twin as built
+
+    def error(fitted: LayerLighting) -> float:
+        fitted.apply(scene)
+        drawn = draw()
+        return float(np.mean([np.abs(rgb[m].astype(int) - f[m].astype(int)).mean()
+                              for (rgb, m), f in zip(drawn, frames, strict=True)]))  # fmt: skip
+
+    with_shadows = error(lighting)
+    without = error(dataclasses.replace(lighting, key_shadow=False))
+    assert with_shadows < 0.5 * without, (with_shadows, without)
     scene.close()
