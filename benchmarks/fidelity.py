@@ -19,7 +19,9 @@ where the variant put it (the pipeline's own seeded +-5 mm / +-15 degree jitter)
 * ``whole``: PSNR (pooled over the video) and SSIM of synthetic vs ground truth over the whole frame;
   ``region``: over the ground truth's robot + object pixels; ``bg``: over the rest;
 * ``bg_inpaint``: PSNR of the pipeline's inpainted background (its cache) vs the true robot-free,
-  object-free render, whole frame, and over the pixels it removed (``bg_removed``);
+  object-free render, whole frame, over the pixels it removed (``bg_removed``), and over the pixels the
+  video ever shows (``bg_shown``: not where the real robot stands in every frame, e.g. under a base that never
+  moves, which no method can know and the composite covers with the sim robot);
 * registration: camera position (cm), rotation (degrees), focal (%), time offset (frames; truth 0);
 * which stage costs what: ``oracle``, the pipeline's own replay + composite (``synth.variant``) with the
   TRUE camera over the TRUE background (registration and background removal perfect), scored like the
@@ -192,6 +194,8 @@ def score_episode(
             "bg_psnr_db": psnr(synthetic, truth_frames, ~region), "bg_ssim": ssim(synthetic, truth_frames, ~region),
             "background_psnr_db": psnr(cached.background, true_bg),
             "background_removed_psnr_db": psnr(cached.background, true_bg, cached.masks),
+            "background_shown_psnr_db": psnr(cached.background, true_bg, np.broadcast_to(
+                ~gt.robot_masks[camera].all(axis=0), cached.background.shape[:3])),
             "real_vs_background_psnr_db": psnr_from(*squared_error(
                 np.stack(list(real_episode.cameras[camera])), true_bg, ~cached.masks)),  # type: ignore[attr-defined]
             "camera_position_error_cm": position_m * 100, "camera_rotation_error_deg": rotation_deg,
@@ -231,13 +235,13 @@ def strip(synthetic: np.ndarray, truth: np.ndarray, count: int = 3, tile_width: 
 
 
 KEYS = ("whole_psnr_db", "whole_ssim", "region_psnr_db", "region_ssim", "bg_psnr_db", "bg_ssim",
-        "background_psnr_db", "background_removed_psnr_db", "real_vs_background_psnr_db",
+        "background_psnr_db", "background_removed_psnr_db", "background_shown_psnr_db", "real_vs_background_psnr_db",
         "camera_position_error_cm", "camera_rotation_error_deg", "focal_error_pct", "time_offset_frames",
         "silhouette_iou", "carry_position_error_mm", "carry_rotation_error_deg", "oracle_whole_psnr_db",
         "oracle_region_psnr_db", "oracle_bg_psnr_db", "no_cast_shadow_psnr_db", "light_error_deg",
         "light_explained", "table_error_mm")  # fmt: skip
 SHORT = ("whole dB", "SSIM", "region dB", "reg SSIM", "bg dB", "bg SSIM", "inpaint dB", "removed dB",
-         "real-bg dB", "cam cm", "cam deg", "focal %", "dt fr", "IoU", "carry mm", "carry deg", "orc whole",
+         "shown dB", "real-bg dB", "cam cm", "cam deg", "focal %", "dt fr", "IoU", "carry mm", "carry deg", "orc whole",
          "orc region", "orc bg", "noshadow", "light deg", "light expl", "table mm")  # fmt: skip
 
 
