@@ -124,7 +124,8 @@ def build_spec(config: SceneConfig) -> tuple[mujoco.MjSpec, RobotSpec, str]:
     spec.visual.global_.offheight = max([480, *(c.height for c in config.cameras.values())])
 
     # A 2048 map resolves 1.5 mm on the table from a light 1.5 m away, enough for the arm's self-shadows in a
-    # layer, at half the cost of MuJoCo's 4096 (640x480 layer: 10 -> 20 ms instead of 15 -> 34 ms, a CPU renderer).
+    # layer, at half the cost of MuJoCo's 4096 (640x480 layer: 10 -> 20 ms instead of 15 -> 34 ms, a CPU
+    # renderer), and every renderer's context is made in 20 ms instead of 68 (the map is allocated with it).
     spec.visual.quality.shadowsize = 2048
 
     world = spec.worldbody
