@@ -13,8 +13,8 @@ pixel off), in a few frames.
 
 A fitted key casts shadows in the layer (``key_shadow``): the links it cannot reach are lit by the others only,
 as the real arm's are. Without them the lab Panda's robot + object region scored 19.3-23.2 dB against the truth
-with the true camera and motion; with the key's shadows alone 18.2-18.4 dB (the shaded links went black: the key
-was the only light that fit left to reach them); with the shadows and the overhead light 24.7-26.8 dB (ad hoc
+with the true camera and motion; with the key's shadows alone 18.2-18.8 dB (the shaded links went black: the key
+was the only light that fit left to reach them); with the shadows and the overhead light 24.6-26.3 dB (ad hoc
 ``/tmp/s23/light_model2.py``, episodes 0 and 1, both cameras). The twin's default key is not a light the video
 showed, so it casts none.
 
