@@ -125,7 +125,7 @@ def test_a_fitted_key_shades_the_links_it_cannot_reach() -> None:
         return float(np.mean([np.abs(rgb[m].astype(int) - f[m].astype(int)).mean()
                               for (rgb, m), f in zip(drawn, frames, strict=True)]))  # fmt: skip
 
-    with_shadows = error(lighting)
+    with_shadows = error(lighting)  # over the three poses: the third the fit did not see
     without = error(dataclasses.replace(lighting, key_shadow=False))
     assert with_shadows < 0.5 * without, (with_shadows, without)
     scene.close()
