@@ -150,8 +150,8 @@ def fit_layer_lighting(
             lights = (np.asarray(ambient), np.asarray(headlight), np.asarray(key))
             if position is None:
                 scene.set_lighting(*lights, own_position, own_position + own_direction, np.asarray(overhead))
-            else:
-                scene.set_lighting(*lights, position, key_target_m, np.asarray(overhead), key_shadow)
+            else:  # the key's shadows change only the key's own term (the other renders are the same, pixel for pixel)
+                scene.set_lighting(*lights, position, key_target_m, np.asarray(overhead), key_shadow and name == "key")
             for state in states:  # a saved state holds the key light where it was when saved
                 state.light_xpos[key_id] = model.light_pos[key_id]
                 state.light_xdir[key_id] = model.light_dir[key_id]
