@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from rebot_lerobot.calibrate.layer_lighting import LayerLighting, fit_layer_lighting, nonnegative_least_squares
+from rebot_lerobot.synth.variant import layer_gain
 from rebot_lerobot.twin.camera import camera_preset
 from rebot_lerobot.twin.scene import TWIN_LIGHTING, Scene, SceneConfig
 
@@ -128,4 +129,27 @@ def test_a_fitted_key_shades_the_links_it_cannot_reach() -> None:
     with_shadows = error(lighting)  # over the three poses: the third the fit did not see
     without = error(dataclasses.replace(lighting, key_shadow=False))
     assert with_shadows < 0.5 * without, (with_shadows, without)
+    scene.close()
+
+
+@pytest.mark.robot_models
+def test_the_colour_gain_is_measured_on_the_layer_as_drawn() -> None:
+    """``--appearance-match``'s gain against frames the layer itself drew is 1, self-shadows included (measured
+    on the segmentation pass's shadowless colour it was 0.82: the shaded arm darkened twice)."""
+    scene = Scene(SceneConfig("widowx_250s", {"image_0": camera_preset("simplerenv_bridge").scaled(320, 240)},
+                              max_visual_faces=2000))  # fmt: skip
+    scene.reset(np.array([0.0, -0.5, 0.6, 0.0, 0.8, 0.0]))
+    state = copy.copy(scene.data)
+    lights = (np.full(3, 0.2), np.full(3, 0.15), np.full(3, 0.6))
+    key, target = np.array([0.0, -0.1, 1.6]), np.array([0.25, 0.0, 0.0])
+    for shadow in (False, True):
+        scene.set_lighting(*lights, key, target, np.full(3, 0.4), key_shadow=shadow)
+        state.light_xpos[:] = scene.data.light_xpos
+        state.light_xdir[:] = scene.data.light_xdir
+        drawn, _ = scene.render_layer("image_0", data=state)
+        np.testing.assert_allclose(layer_gain(scene, "image_0", state, drawn), 1.0, atol=1e-6)
+    # the shadows are in the layer only: the segmentation pass's colour is the unshaded one
+    plain = scene.render("image_0", hide_table=True, data=state)
+    robot = plain["robot_mask"]
+    assert plain["rgb"][robot].mean() > drawn[robot].mean() + 2
     scene.close()

@@ -27,6 +27,7 @@ from rebot_lerobot.synth.composite import CastShadow, CompositeConfig, ShadowBlo
 from rebot_lerobot.synth.instruction import rewrite_instruction
 from rebot_lerobot.synth.lighting import light_caster
 from rebot_lerobot.timing import stage
+from rebot_lerobot.twin.scene import Scene
 
 
 class VariantPlan(Protocol):
@@ -91,6 +92,22 @@ def contact_shadow(
     camera_z = float(np.linalg.inv(calibration.T_world_from_camera)[2] @ np.append(footprint, 1.0))
     radius_px = 0.5 * float(max(size_m[0], size_m[1])) * calibration.K[0, 0] / max(camera_z, 1e-3)
     return ShadowBlob((float(uv[0]), float(uv[1])), (radius_px, 0.45 * radius_px), float(np.exp(-height / 0.08)))
+
+
+def layer_gain(scene: Scene, camera: str, state: mujoco.MjData, real_frame: np.ndarray) -> np.ndarray:
+    """Per-channel colour gain ``(3,)`` that maps the layer's robot to the real frame's robot pixels there.
+
+    The robot apart from the object comes from the segmentation pass; its colour is the layer's as composited
+    (:meth:`~rebot_lerobot.twin.scene.Scene.render_layer`, with the key's self-shadows where the layer has
+    them: measured on a render without them, the gain darkened an already shaded arm a second time, 0.82 on a
+    WidowX that needed 1.0).
+    """
+    # render's own colour pass goes unused: a masks-only pass would make a second renderer (0.13-0.20 s to make,
+    # ad hoc) where this one shares the layer's.
+    masks = scene.render(camera, hide_table=True, data=state)
+    drawn, _ = scene.render_layer(camera, data=state)
+    robot = masks["robot_mask"] | masks["container_mask"]
+    return appearance_gain(drawn, robot, real_frame, robot)
 
 
 def synthesize_variant(
@@ -178,11 +195,8 @@ def synthesize_variant(
         out = np.empty_like(real[name])
         gain = None
         if config.appearance_match:
-            # The gain needs the robot apart from the object: the segmentation pass, on the first frame only.
-            with stage("variant render"):
-                first = env.scene.render(name, hide_table=True, data=states[0])
-            robot = first["robot_mask"] | first["container_mask"]
-            gain = tuple(appearance_gain(first["rgb"], robot, real[name][0], robot))
+            with stage("variant render"):  # on the first frame only
+                gain = tuple(layer_gain(env.scene, name, states[0], real[name][0]))
         config_c = CompositeConfig(shadow_strength=config.shadow_strength, colour_gain=gain)
         shade = light.shade(name) if light is not None else None
         for t, state in enumerate(states):
