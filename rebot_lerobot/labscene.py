@@ -46,6 +46,7 @@ from rebot_lerobot.replay.scripted_panda import PANDA, PANDA_CAMERAS, PANDA_SIZE
 from rebot_lerobot.sinks.lerobot import LeRobotSink, VideoSettings
 from rebot_lerobot.twin.camera import camera_preset, look_at_camera
 from rebot_lerobot.twin.objects import resolve_object
+from rebot_lerobot.twin.renderer import make_renderer
 from rebot_lerobot.twin.scene import OBJECT_BODY, PlacedObject, Scene, SceneConfig
 
 WIDOWX = "widowx_250s"
@@ -331,7 +332,7 @@ class _LabRenderer:
         self.option.geomgroup[1] = 0  # the twin's physical table: the decor draws its own
         self.renderers = {}
         for name, camera in layout.cameras.items():
-            renderer = mujoco.Renderer(self.scene.model, camera.height, camera.width)
+            renderer = make_renderer(self.scene.model, camera.height, camera.width)
             renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = True
             renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
             renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = False

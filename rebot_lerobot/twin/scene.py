@@ -15,6 +15,7 @@ import mujoco
 import numpy as np
 
 from rebot_lerobot.camera import CameraCalibration
+from rebot_lerobot.twin.renderer import make_current, make_renderer
 from rebot_lerobot.twin.robots import RobotSpec, robot_spec
 
 OPENCV_TO_MUJOCO_CAMERA = np.diag([1.0, -1.0, -1.0])
@@ -345,8 +346,9 @@ class Scene:
         return self.renderer(calibration.height, calibration.width)
 
     def renderer(self, height: int, width: int, multisample: bool = True) -> mujoco.Renderer:
-        """The renderer of an image size: one per size (each costs a GL context, 0.12-0.24 s on a CPU),
-        shared by cameras of that size; colour, segmentation and depth passes switch its mode.
+        """The renderer of an image size: one per size (each costs an ``MjrContext``, 55-250 ms on a CPU: see
+        :mod:`rebot_lerobot.twin.renderer`, whose thread-shared GL context it draws in), shared by cameras of
+        that size; colour, segmentation and depth passes switch its mode.
 
         ``multisample=False`` gives one without the model's multisampling (``vis.quality.offsamples``): for
         masks only, a third faster on a CPU renderer at 320x320.
@@ -358,7 +360,7 @@ class Scene:
             if not multisample:
                 self.model.vis.quality.offsamples = 0  # read when the context is made
             try:
-                renderer = mujoco.Renderer(self.model, *size)
+                renderer = make_renderer(self.model, *size)
             finally:
                 self.model.vis.quality.offsamples = samples
             flags = renderer.scene.flags
@@ -452,8 +454,7 @@ class Scene:
         option.geomgroup[TABLE_GEOM_GROUP] = 0
         renderer = self._renderer(camera)
         renderer.update_scene(self.data if data is None else data, camera=f"cam/{camera}", scene_option=option)
-        if renderer._gl_context:  # what Renderer.render does before drawing
-            renderer._gl_context.make_current()
+        make_current(renderer)  # what Renderer.render does before drawing
         height, width = renderer.height, renderer.width
         rgb = np.empty((height, width, 3), dtype=np.uint8)
         depth_buffer = np.empty((height, width), dtype=np.float32)

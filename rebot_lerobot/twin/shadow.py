@@ -21,6 +21,7 @@ import numpy as np
 
 from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.twin.camera import look_at_camera
+from rebot_lerobot.twin.renderer import make_current
 from rebot_lerobot.twin.scene import OPENCV_TO_MUJOCO_CAMERA, Scene
 
 
@@ -118,8 +119,7 @@ class ShadowCaster:
         saved = (flags[mujoco.mjtRndFlag.mjRND_SEGMENT], flags[mujoco.mjtRndFlag.mjRND_IDCOLOR])
         flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = True
         try:
-            if renderer._gl_context:
-                renderer._gl_context.make_current()
+            make_current(renderer)
             rect = mujoco.MjrRect(0, 0, self.size_px, self.size_px)
             rgb = np.empty((self.size_px, self.size_px, 3), dtype=np.uint8)
             mujoco.mjr_render(rect, mj_scene, renderer._mjr_context)
