@@ -129,6 +129,28 @@ def test_one_pass_layer_matches_the_segmentation_pass() -> None:
     scene.close()
 
 
+def test_a_saved_pose_draws_its_frame_after_the_physics_has_moved_on() -> None:
+    camera = camera_preset("simplerenv_bridge").scaled(320, 240)
+    cube = PlacedObject(parse_primitive("cube:0.04"), np.array([0.3, 0.05, 0.02]))
+    scene = Scene(SceneConfig("widowx_250s", {"image_0": camera}, objects=[cube]))
+    scene.data.qpos[scene.arm_qpos_adr] = [0.3, 0.4, 0.2, 0.0, 0.6, 0.0][: len(scene.arm_qpos_adr)]
+    mujoco.mj_forward(scene.model, scene.data)
+    pose = scene.save_pose()
+    then = scene.render("image_0", hide_table=True)
+    layer_then = scene.render_layer("image_0")
+    scene.set_arm_target(np.zeros(len(scene.arm_qpos_adr)))
+    scene.step(1.0)  # the arm swings back and the cube settles: the saved pose must not follow
+    now = scene.render("image_0", hide_table=True)
+    assert (now["robot_mask"] != then["robot_mask"]).sum() > 500
+    drawn = scene.render("image_0", hide_table=True, data=pose)
+    for key in ("rgb", "robot_mask", "object_mask"):
+        np.testing.assert_array_equal(drawn[key], then[key], err_msg=key)
+    for a, b in zip(scene.render_layer("image_0", data=pose), layer_then, strict=True):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(scene.render("image_0", hide_table=True)["robot_mask"], now["robot_mask"])
+    scene.close()
+
+
 def _pinched_by_both_fingers(scene: Scene) -> bool:
     """The definition, contact by contact: a finger body on each side touches a body of the object's tree."""
     target, touching = scene.object_body_ids["object"], set()

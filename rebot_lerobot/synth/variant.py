@@ -8,7 +8,6 @@ state and robot data stay the real ones.
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import hashlib
 from collections.abc import Sequence
@@ -27,7 +26,7 @@ from rebot_lerobot.synth.composite import CastShadow, CompositeConfig, ShadowBlo
 from rebot_lerobot.synth.instruction import rewrite_instruction
 from rebot_lerobot.synth.lighting import light_caster
 from rebot_lerobot.timing import stage
-from rebot_lerobot.twin.scene import Scene
+from rebot_lerobot.twin.scene import SavedPose, Scene
 
 
 class VariantPlan(Protocol):
@@ -94,7 +93,7 @@ def contact_shadow(
     return ShadowBlob((float(uv[0]), float(uv[1])), (radius_px, 0.45 * radius_px), float(np.exp(-height / 0.08)))
 
 
-def layer_gain(scene: Scene, camera: str, state: mujoco.MjData, real_frame: np.ndarray) -> np.ndarray:
+def layer_gain(scene: Scene, camera: str, state: mujoco.MjData | SavedPose, real_frame: np.ndarray) -> np.ndarray:
     """Per-channel colour gain ``(3,)`` that maps the layer's robot to the real frame's robot pixels there.
 
     The robot apart from the object comes from the segmentation pass; its colour is the layer's as composited
@@ -144,14 +143,14 @@ def synthesize_variant(
         obs_mode="state", randomize_object=True, plan=plan, max_visual_faces=config.layer_mesh_faces or None,
     )  # fmt: skip
     if light is not None and light.layer is not None:
-        light.layer.apply(env.scene)  # before the replay: the saved states then hold the key light where it is
-    # The physics runs first with the state of every frame saved; only an accepted replay is rendered
+        light.layer.apply(env.scene)  # the model's lights, as every saved pose is drawn with them
+    # The physics runs first with the pose of every frame saved; only an accepted replay is rendered
     # (rendering is ~90% of a variant's replay, and validation rejects many variants).
-    states: list[mujoco.MjData] = []
+    states: list[SavedPose] = []
     object_centers: list[np.ndarray] = []
 
     def keep(t: int, observation: dict) -> None:
-        states.append(copy.copy(env.scene.data))
+        states.append(env.scene.save_pose())
         center = env.object_center()
         object_centers.append(center if center is not None else np.full(3, np.nan))
 

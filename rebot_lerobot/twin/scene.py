@@ -185,6 +185,27 @@ def build_spec(config: SceneConfig) -> tuple[mujoco.MjSpec, RobotSpec, str]:
     return spec, robot, root_name
 
 
+@dataclass(frozen=True)
+class SavedPose:
+    """One frame of a replay as drawn: joint positions and mocap poses, from which the scene's kinematics
+    give every body, geom, camera and light (:meth:`Scene.save_pose`, drawn by passing it as ``data``).
+
+    A replay saved a ``copy.copy`` of its ``MjData`` per frame before: the whole 5.8 MB buffer of a Bridge
+    WidowX twin, 1.7 ms a copy (ad hoc), for the few hundred bytes a frame's pose needs. Drawn from a saved
+    pose, a frame shows the state at the end of its physics step; a copied ``MjData`` held the kinematics
+    computed at the start of its last 2 ms substep.
+
+    Attributes:
+        qpos: ``(nq,)`` joint positions (radians, metres; free joints' quaternions).
+        mocap_pos: ``(nmocap, 3)`` mocap body positions, metres.
+        mocap_quat: ``(nmocap, 4)`` mocap body orientations (w, x, y, z).
+    """
+
+    qpos: np.ndarray
+    mocap_pos: np.ndarray
+    mocap_quat: np.ndarray
+
+
 class Scene:
     """A compiled twin scene with its physics state and renderers.
 
@@ -232,6 +253,7 @@ class Scene:
             and int(model.jnt_type[j]) in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
         ]
         self._renderers: dict[tuple[int, ...], mujoco.Renderer] = {}
+        self._posed: mujoco.MjData | None = None  # where a SavedPose is drawn from (made on first use)
         self._rays: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         table = model.geom("table")
         self._table_box = (table.pos - table.size, table.pos + table.size)  # axis-aligned, world frame, metres
@@ -340,6 +362,32 @@ class Scene:
             model.light_dir[light] = direction / norm if norm > 0 else np.array([0.0, 0.0, -1.0])
             mujoco.mj_kinematics(model, self.data)
 
+    def save_pose(self) -> SavedPose:
+        """The current frame's pose, to draw later (``render(..., data=pose)``) whatever the physics does next."""
+        data = self.data
+        return SavedPose(data.qpos.copy(), data.mocap_pos.copy(), data.mocap_quat.copy())
+
+    def drawn_state(self, data: mujoco.MjData | SavedPose | None = None) -> mujoco.MjData:
+        """The ``MjData`` to draw: ``self.data`` for None, ``data`` itself when it is one, and for a
+        :class:`SavedPose` the scene's own drawing state set to it (valid until the next saved pose is
+        drawn): positions, centres of mass, cameras and lights (the model's, as now), tendons."""
+        if data is None:
+            return self.data
+        if isinstance(data, mujoco.MjData):
+            return data
+        if self._posed is None:
+            self._posed = mujoco.MjData(self.model)
+        posed, model = self._posed, self.model
+        posed.qpos[:] = data.qpos
+        posed.mocap_pos[:] = data.mocap_pos
+        posed.mocap_quat[:] = data.mocap_quat
+        mujoco.mj_kinematics(model, posed)
+        mujoco.mj_comPos(model, posed)  # subtree centres: cameras and lights that track them
+        mujoco.mj_camlight(model, posed)
+        if model.ntendon:
+            mujoco.mj_tendon(model, posed)
+        return posed
+
     def _renderer(self, camera: str) -> mujoco.Renderer:
         """The renderer of the camera's image size (:meth:`renderer`)."""
         calibration = self.config.cameras[camera]
@@ -375,7 +423,7 @@ class Scene:
         camera: str,
         depth: bool = False,
         hide_table: bool = False,
-        data: mujoco.MjData | None = None,
+        data: mujoco.MjData | SavedPose | None = None,
         rgb: bool = True,
         masks: bool = True,
         size: tuple[int, int] | None = None,
@@ -386,8 +434,9 @@ class Scene:
             camera: A name of ``config.cameras``.
             depth: Also return metric depth.
             hide_table: Leave the table out of the RGB image (for layers composited on a real background).
-            data: A saved state of this scene's model to render (``copy.copy(scene.data)`` taken earlier);
-                default the current one. Lets a replay run its physics first and render only if it is kept.
+            data: A saved state of this scene's model to render (:meth:`save_pose`, or an ``MjData`` such as
+                ``copy.copy(scene.data)``, taken earlier); default the current one. Lets a replay run its
+                physics first and render only if it is kept.
             rgb: Render the colour image; ``False`` gives the masks only (one pass instead of two).
             masks: Render the masks; ``False`` gives the colour image (and depth when asked) only.
             size: ``(height, width)`` pixels to draw at, default the camera's own. The view stays the camera's
@@ -402,7 +451,7 @@ class Scene:
         if hide_table:
             option.geomgroup[TABLE_GEOM_GROUP] = 0
         cam = f"cam/{camera}"
-        data = self.data if data is None else data
+        data = self.drawn_state(data)
         out = {}
         calibration = self.config.cameras[camera]
         height, width = (calibration.height, calibration.width) if size is None else size
@@ -433,7 +482,7 @@ class Scene:
                 renderer.disable_depth_rendering()
         return out
 
-    def render_layer(self, camera: str, data: mujoco.MjData | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def render_layer(self, camera: str, data: mujoco.MjData | SavedPose | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The robot and objects without the table, and where they show, from one render pass.
 
         :meth:`render` with ``hide_table=True`` takes two passes (colour without the table, then
@@ -453,7 +502,7 @@ class Scene:
         option = mujoco.MjvOption()
         option.geomgroup[TABLE_GEOM_GROUP] = 0
         renderer = self._renderer(camera)
-        renderer.update_scene(self.data if data is None else data, camera=f"cam/{camera}", scene_option=option)
+        renderer.update_scene(self.drawn_state(data), camera=f"cam/{camera}", scene_option=option)
         make_current(renderer)  # what Renderer.render does before drawing
         height, width = renderer.height, renderer.width
         rgb = np.empty((height, width, 3), dtype=np.uint8)

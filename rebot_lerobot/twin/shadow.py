@@ -22,7 +22,7 @@ import numpy as np
 from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.twin.camera import look_at_camera
 from rebot_lerobot.twin.renderer import make_current
-from rebot_lerobot.twin.scene import OPENCV_TO_MUJOCO_CAMERA, Scene
+from rebot_lerobot.twin.scene import OPENCV_TO_MUJOCO_CAMERA, SavedPose, Scene
 
 
 def light_position(target_m: np.ndarray, azimuth_deg: float, elevation_deg: float, distance_m: float) -> np.ndarray:
@@ -94,12 +94,12 @@ class ShadowCaster:
     def view(self, position_m: np.ndarray, target_m: np.ndarray) -> LightView:
         return LightView.at(position_m, target_m, self.size_px, self.reach_m)
 
-    def light_mask(self, view: LightView, data: mujoco.MjData | None = None) -> np.ndarray:
+    def light_mask(self, view: LightView, data: mujoco.MjData | SavedPose | None = None) -> np.ndarray:
         """``(S, S)`` bool: robot, object and container pixels in the light's image (the shadow on the plane)."""
         scene = self.scene
         renderer = scene.renderer(*self.renderer_size, multisample=not self._own_renderer)
         # Any camera will do: the scene's GL cameras are set to the light's below.
-        renderer.update_scene(scene.data if data is None else data, camera=-1, scene_option=self._option)
+        renderer.update_scene(scene.drawn_state(data), camera=-1, scene_option=self._option)
         mj_scene = renderer.scene
         pose = view.camera.T_world_from_camera
         rotation = pose[:3, :3] @ OPENCV_TO_MUJOCO_CAMERA  # MuJoCo's camera: x right, y up, looking down -z
