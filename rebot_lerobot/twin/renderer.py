@@ -2,9 +2,9 @@
 
 ``mujoco.Renderer`` makes a GL context of its own, and on a CPU (Mesa's llvmpipe behind EGL) the first
 ``MjrContext`` made in a fresh context, and the first frame drawn with it, pay a warm-up the later ones in
-the same context do not: a 640x480 Bridge twin's renderer took 190-250 ms to make and 90-110 ms to draw its
-first frame, against 55-105 ms and 20-45 ms when made in a context that had already made one (ad hoc,
-``/work/s24/ctx3.py``, the frames identical). Synthesis makes a scene, and so a renderer, for every variant
+the same context do not: a 640x480 Bridge twin's renderer took 188-254 ms to make and 86-113 ms to draw its
+first frame, against 53-89 ms and 18-34 ms when made in a context that had already made one (ad hoc, the
+frames identical). Synthesis makes a scene, and so a renderer, for every variant
 and every per-episode stage, so the renderers of a thread share that thread's context
 (:func:`make_renderer`); each keeps its own ``MjrContext`` (the model's meshes and textures, the offscreen
 buffers), freed by :meth:`SharedContextRenderer.close`.
