@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import threading
 
 import mujoco
@@ -113,4 +112,3 @@ def test_other_backends_keep_a_context_per_renderer(monkeypatch: pytest.MonkeyPa
     renderer = make_renderer(_model("0.5 0.5 0.5"), 96, 128)
     assert type(renderer) is mujoco.Renderer
     renderer.close()
-    assert os.environ["MUJOCO_GL"] == "osmesa"

@@ -4,17 +4,16 @@
 ``MjrContext`` made in a fresh context, and the first frame drawn with it, pay a warm-up the later ones in
 the same context do not: a 640x480 Bridge twin's renderer took 188-254 ms to make and 86-113 ms to draw its
 first frame, against 53-89 ms and 18-34 ms when made in a context that had already made one (ad hoc, the
-frames identical). Synthesis makes a scene, and so a renderer, for every variant
-and every per-episode stage, so the renderers of a thread share that thread's context
-(:func:`make_renderer`); each keeps its own ``MjrContext`` (the model's meshes and textures, the offscreen
-buffers), freed by :meth:`SharedContextRenderer.close`.
+frames identical). Synthesis makes a scene, and so a renderer, for every variant and every per-episode
+stage, so the renderers of a thread share that thread's context (:func:`make_renderer`); each keeps its own
+``MjrContext`` (the model's meshes and textures, the offscreen buffers), freed by
+:meth:`SharedContextRenderer.close`.
 
 A context is current in one thread at a time, so the context is per thread (and per process: a forked
 worker makes its own). A renderer must be drawn with on the thread that made it, as a scene is used, and
 code that calls ``mjr_render`` itself prepares it with :func:`make_current` (the offscreen buffer bound is
-the context's state, so it is bound again before every draw).
-Only with ``MUJOCO_GL=egl``, the backend this project runs headless with; other backends give
-``mujoco.Renderer`` as it is.
+the context's state, so it is bound again before every draw). Only with ``MUJOCO_GL=egl``, the backend this
+project runs headless with; other backends give ``mujoco.Renderer`` as it is.
 """
 
 from __future__ import annotations

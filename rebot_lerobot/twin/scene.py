@@ -394,7 +394,7 @@ class Scene:
         return self.renderer(calibration.height, calibration.width)
 
     def renderer(self, height: int, width: int, multisample: bool = True) -> mujoco.Renderer:
-        """The renderer of an image size: one per size (each costs an ``MjrContext``, 55-250 ms on a CPU: see
+        """The renderer of an image size: one per size (each costs an ``MjrContext``, 53-254 ms on a CPU: see
         :mod:`rebot_lerobot.twin.renderer`, whose thread-shared GL context it draws in), shared by cameras of
         that size; colour, segmentation and depth passes switch its mode.
 
