@@ -101,8 +101,8 @@ def layer_gain(scene: Scene, camera: str, state: mujoco.MjData | SavedPose, real
     them: measured on a render without them, the gain darkened an already shaded arm a second time, 0.82 on a
     WidowX that needed 1.0).
     """
-    # render's own colour pass goes unused: a masks-only pass would make a second renderer (0.13-0.20 s to make,
-    # ad hoc) where this one shares the layer's.
+    # render's own colour pass goes unused (about one 640x480 pass, 15-20 ms): a masks-only pass would make a second,
+    # unmultisampled renderer, a second MjrContext (53-89 ms even in the thread's shared GL context, ad hoc).
     masks = scene.render(camera, hide_table=True, data=state)
     drawn, _ = scene.render_layer(camera, data=state)
     robot = masks["robot_mask"] | masks["container_mask"]
