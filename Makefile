@@ -7,6 +7,15 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 SHARED ?= $(abspath ../shared)
 TORCH_VERSION ?= 2.11.0
+# What `make setup` installs: torch pinned to the build lerobot 0.6.1 accepts (a CUDA wheel; runs on CPU), the
+# project with its test, training and Ray extras (Ray: `push --executor ray`, and its tests run), and the
+# evaluation envs (lerobot_env_rebot, a LeRobot env plugin that lerobot-eval finds by its name).
+REQUIREMENTS := torch==$(TORCH_VERSION) -e ".[dev,train,ray]" -e envs
+# uv installs the same packages from the same index as pip, with parallel downloads: 67 s against pip's
+# 4-5 minutes for the 5.9 GB environment on a fresh machine (README, "Benchmarks"). uv reads no pip.conf: where
+# packages must come from a pip-configured mirror, `make setup INSTALLER=pip`.
+INSTALLER ?= uv
+UV_VERSION ?= 0.13.15
 
 # Tests and the demo run offline and headless; the robot models come from ../shared when present.
 export HF_HUB_OFFLINE ?= 1
@@ -43,13 +52,14 @@ $(VENV)/.installed: pyproject.toml envs/pyproject.toml
 	@test -n "$(PYTHON312)" || { echo "error: no Python >= 3.12 found (tried python3.12, pyenv 3.12, python3, python3.13)" >&2; exit 1; }
 	@echo "using $(PYTHON312)"
 	test -x $(PY) || $(PYTHON312) -m venv $(VENV)
+ifeq ($(INSTALLER),uv)
+	$(PY) -m pip install -q "uv==$(UV_VERSION)"
+	$(PY) -m uv pip install --python $(PY) -q $(REQUIREMENTS)
+else
 	$(PY) -m pip install -q -U pip
-	# torch first, pinned to the build lerobot 0.6.1 accepts (a CUDA wheel; runs on CPU)
 	$(PY) -m pip install -q torch==$(TORCH_VERSION)
-	# the project with its test, training and Ray extras (Ray: `push --executor ray`, and its tests run)
-	$(PY) -m pip install -q -e ".[dev,train,ray]"
-	# the evaluation envs (lerobot_env_rebot), a LeRobot env plugin that lerobot-eval finds by its name
-	$(PY) -m pip install -q -e envs
+	$(PY) -m pip install -q $(REQUIREMENTS)
+endif
 	$(PY) -m pip check
 	touch $@
 
