@@ -11,9 +11,9 @@ TORCH_VERSION ?= 2.11.0
 # project with its test, training and Ray extras (Ray: `push --executor ray`, and its tests run), and the
 # evaluation envs (lerobot_env_rebot, a LeRobot env plugin that lerobot-eval finds by its name).
 REQUIREMENTS := torch==$(TORCH_VERSION) -e ".[dev,train,ray]" -e envs
-# uv installs the same packages from the same index as pip, with parallel downloads: 67 s against pip's
-# 4-5 minutes for the 5.9 GB environment on a fresh machine (README, "Benchmarks"). uv reads no pip.conf: where
-# packages must come from a pip-configured mirror, `make setup INSTALLER=pip`.
+# uv installs the same packages from the same index as pip, with parallel downloads: `make setup` on a fresh
+# clone with empty caches took 54.4 s with uv and 274.0 s with pip (README, "Benchmarks"). uv reads no pip.conf:
+# where packages must come from a pip-configured mirror, `make setup INSTALLER=pip`.
 INSTALLER ?= uv
 UV_VERSION ?= 0.13.15
 
