@@ -57,8 +57,10 @@ ifeq ($(INSTALLER),uv)
 	$(PY) -m uv pip install --python $(PY) -q $(REQUIREMENTS)
 else
 	$(PY) -m pip install -q -U pip
+	# the same packages as REQUIREMENTS, in the order pip was measured with: torch first, then the rest
 	$(PY) -m pip install -q torch==$(TORCH_VERSION)
-	$(PY) -m pip install -q $(REQUIREMENTS)
+	$(PY) -m pip install -q -e ".[dev,train,ray]"
+	$(PY) -m pip install -q -e envs
 endif
 	$(PY) -m pip check
 	touch $@
