@@ -12,7 +12,7 @@ TORCH_VERSION ?= 2.11.0
 # evaluation envs (lerobot_env_rebot, a LeRobot env plugin that lerobot-eval finds by its name).
 REQUIREMENTS := torch==$(TORCH_VERSION) -e ".[dev,train,ray]" -e envs
 # uv installs the same packages from the same index as pip, with parallel downloads: `make setup` on a fresh
-# clone with empty caches took 54.4 s with uv and 274.0 s with pip (README, "Benchmarks"). uv reads no pip.conf:
+# clone with empty caches took 54.4 s with uv and 274.0 s with pip (README, "Two commands"). uv reads no pip.conf:
 # where packages must come from a pip-configured mirror, `make setup INSTALLER=pip`.
 INSTALLER ?= uv
 UV_VERSION ?= 0.13.15
@@ -57,10 +57,9 @@ ifeq ($(INSTALLER),uv)
 	$(PY) -m uv pip install --python $(PY) -q $(REQUIREMENTS)
 else
 	$(PY) -m pip install -q -U pip
-	# the same packages as REQUIREMENTS, in the order pip was measured with: torch first, then the rest
+	# torch first: pip's resolver then never weighs another torch against lerobot's pins
 	$(PY) -m pip install -q torch==$(TORCH_VERSION)
-	$(PY) -m pip install -q -e ".[dev,train,ray]"
-	$(PY) -m pip install -q -e envs
+	$(PY) -m pip install -q $(REQUIREMENTS)
 endif
 	$(PY) -m pip check
 	touch $@
