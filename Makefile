@@ -53,8 +53,9 @@ $(VENV)/.installed: pyproject.toml envs/pyproject.toml
 	@echo "using $(PYTHON312)"
 	test -x $(PY) || $(PYTHON312) -m venv $(VENV)
 ifeq ($(INSTALLER),uv)
-	$(PY) -m pip install -q "uv==$(UV_VERSION)"
-	$(PY) -m uv pip install --python $(PY) -q $(REQUIREMENTS)
+	$(PY) -m pip install -q "uv==$(UV_VERSION)" && $(PY) -m uv pip install --python $(PY) -q $(REQUIREMENTS) || \
+		{ echo "error: installing with uv failed (above); uv reads no pip.conf: where packages come from a mirror" \
+		"configured for pip, run: make setup INSTALLER=pip" >&2; exit 1; }
 else
 	$(PY) -m pip install -q -U pip
 	# torch first: pip's resolver then never weighs another torch against lerobot's pins
