@@ -16,6 +16,9 @@ REQUIREMENTS := torch==$(TORCH_VERSION) -e ".[dev,train,ray]" -e envs
 # where packages must come from a pip-configured mirror, `make setup INSTALLER=pip`.
 INSTALLER ?= uv
 UV_VERSION ?= 0.13.15
+ifeq ($(filter $(INSTALLER),uv pip),)
+$(error INSTALLER must be uv or pip, got '$(INSTALLER)')
+endif
 
 # Tests and the demo run offline and headless; the robot models come from ../shared when present.
 export HF_HUB_OFFLINE ?= 1
