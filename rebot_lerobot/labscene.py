@@ -414,6 +414,15 @@ def render_lab_episode(layout: LabLayout, episode: Episode, obj: object, jitter_
     )
 
 
+def render_lab_background(layout: LabLayout) -> dict[str, np.ndarray]:
+    """Camera -> ``(H, W, 3)`` uint8: the scene without robot and object (nor their shadows), no episode needed."""
+    renderer = _LabRenderer(layout, resolve_object(ORIGINAL_OBJECTS[layout.robot_type]))
+    try:
+        return renderer.background()
+    finally:
+        renderer.close()
+
+
 # -- dataset --------------------------------------------------------------------------------------
 
 

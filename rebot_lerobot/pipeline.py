@@ -12,8 +12,9 @@ so runs shard by episode across processes or a cluster), :func:`process_episode`
 2. plans the twin (tracking, grasp, table, placement) and renders the robot-only twin once
    (``replay.twin_render``), which guides segmentation;
 3. computes the real background once per camera (``background.episode``; cached on disk, shared by
-   every variant), measures the table's height from the real object seen resting and carried where the
-   video shows it (``calibrate.table``; cached; else the plan's fingertip rule stays), and fits the scene's
+   every variant), measures the table's height from the table seen by two cameras or the real object seen
+   resting and carried where the video shows it (``calibrate.table``; cached; else the plan's fingertip rule
+   stays), and fits the scene's
    key light to the real robot's shadow (``synth.lighting``; cached);
 4. for each of K variants (object, container, seed): replay -> validate -> composite every camera
    from the same sim state -> rewrite the instruction (``synth.variant``) -> write the episode
@@ -151,7 +152,10 @@ def process_episode(
             table = episode_table(episode, real, cleaned, cameras, plan, config.cache_root / "tables", pixels=pixels)
             table_note = table.to_json()
             if table.table_height_m is not None:
-                note = f"table height {table.table_height_m:.4f} m from the object seen resting and carried"
+                seen = "the object seen resting and carried"
+                if table.method == "stereo":
+                    seen = "the table seen by two cameras"
+                note = f"table height {table.table_height_m:.4f} m from {seen}"
                 plan = dataclasses.replace(plan, table_height_m=table.table_height_m, notes=[*plan.notes, note])
         if config.light == "fit":  # a shadow is seen against a clean background
             faces = config.layer_mesh_faces or None

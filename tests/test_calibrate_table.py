@@ -74,10 +74,11 @@ def test_no_object_or_a_wrong_camera_gives_no_height(lab) -> None:
                for n, c in layout.cameras.items()}  # fmt: skip
     refused = episode_table(episode, frames, backgrounds, by_hand, plan)
     assert refused.table_height_m is None and "precisely enough" in refused.reason
-    # A robot whose estimate is not validated keeps the fingertip rule, whatever the evidence
+    # A robot whose object estimate is not validated keeps the fingertip rule with one camera, whatever the
+    # evidence (two would measure the table by the plane sweep: tests/test_calibrate_table_stereo.py)
     other = dataclasses.replace(episode, robot_type="franka_panda_robotiq_2f85")
     kept = episode_table(other, frames, backgrounds, layout.cameras, plan)
-    assert kept.table_height_m is None and "not measured from the video" in kept.reason
+    assert kept.table_height_m is None and "not measured from the object" in kept.reason
     # The same camera twice, one of them 3 cm off: the two do not agree
     views, grasp_pose, fingertip_z = object_views(episode, frames, backgrounds, layout.cameras, plan)
     ((name, view),) = views.items()

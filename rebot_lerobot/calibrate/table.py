@@ -27,7 +27,8 @@ cameras precise enough to triangulate with are used (:func:`precise_enough`); ot
 
 Measured (README, "Replay in the digital twin"): lab WidowX episodes 0.4-1.2 mm from the true table (the
 fingertip rule: 5.3 mm); the shared Bridge episodes keep the rule (soft objects, a registration good to
-3.5-6 px). Used only for the robots of :data:`VIDEO_TABLE_ROBOTS`.
+3.5-6 px). Used only for the robots of :data:`VIDEO_TABLE_ROBOTS`. Where two or more cameras see the table,
+:func:`episode_table` first measures the table itself (:mod:`rebot_lerobot.calibrate.table_stereo`).
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ import numpy as np
 
 from rebot_lerobot.calibrate.evidence import interpolate_rows
 from rebot_lerobot.calibrate.silhouette import render_robot_masks
+from rebot_lerobot.calibrate.table_stereo import StereoTableConfig, stereo_table_height
 from rebot_lerobot.camera import CameraCalibration
 from rebot_lerobot.episode import Episode
 from rebot_lerobot.paths import content_key, episode_folder, pixels_key, read_cached, write_json_atomic
@@ -54,11 +56,12 @@ from rebot_lerobot.twin.scene import Scene, SceneConfig
 
 logger = logging.getLogger(__name__)
 
-CACHE_VERSION = 1
+CACHE_VERSION = 2
 """Bumped when results change in ways the inputs and options do not capture."""
 
 VIDEO_TABLE_ROBOTS = ("widowx_250s",)
-"""Robots whose table is measured from the video; the others keep the fingertip rule. The lab Panda's estimate
+"""Robots whose table is measured from the object; the others keep the fingertip rule where the plane sweep of
+two cameras (:mod:`~rebot_lerobot.calibrate.table_stereo`) finds no table. The lab Panda's object estimate
 (TRUE cameras and backgrounds, scenes 0-1, episodes 0-1, both cameras) lay 25-28 mm below the table and passed
 every gate while one point was shared by both cameras, which see different corners of the cube; with a point
 per camera it is 2.5-12.9 mm below at 320x192 (standard error 3.7-5.2 mm: refused) and 7.5-12.3 mm below at
@@ -167,6 +170,10 @@ class TableEstimate:
         carry_points: Carry frames used.
         fingertip_z_m: Lowest fingertip point at the grasp (metres).
         reason: Why there is no height (None when there is).
+        method: What measured the height: ``"stereo"`` (the plane sweep of
+            :mod:`~rebot_lerobot.calibrate.table_stereo`: residual and points are NaN and 0) or ``"object"``
+            (this module's fit); None without a height.
+        votes: Table blocks that voted in the plane sweep (0 where it did not run).
     """
 
     table_height_m: float | None
@@ -176,6 +183,8 @@ class TableEstimate:
     carry_points: int
     fingertip_z_m: float
     reason: str | None
+    method: str | None = None
+    votes: int = 0
 
     def to_json(self) -> dict[str, object]:
         def rounded(value: float | None, digits: int) -> float | None:
@@ -185,7 +194,7 @@ class TableEstimate:
                 "sigma_m": rounded(self.sigma_m, 5),
                 "residual_px": rounded(self.residual_px, 3), "rest_points": self.rest_points,
                 "carry_points": self.carry_points, "fingertip_z_m": rounded(self.fingertip_z_m, 5),
-                "reason": self.reason}  # fmt: skip
+                "reason": self.reason, "method": self.method, "votes": self.votes}  # fmt: skip
 
     @classmethod
     def from_json(cls, data: dict) -> TableEstimate:
@@ -195,7 +204,8 @@ class TableEstimate:
         height = data.get("table_height_m")
         return cls(None if height is None else float(height), number(data.get("sigma_m")),
                    number(data.get("residual_px")), int(data["rest_points"]), int(data["carry_points"]),
-                   number(data.get("fingertip_z_m")), data.get("reason"))  # fmt: skip
+                   number(data.get("fingertip_z_m")), data.get("reason"), data.get("method"),
+                   int(data.get("votes", 0)))  # fmt: skip
 
 
 def search_disk(
@@ -337,7 +347,7 @@ def fit_table_height(
     if height < fingertip_z_m - config.max_below_fingertips_m:
         return estimate(None, sigma, residual_px, f"{height:.3f} m is more than "
                         f"{config.max_below_fingertips_m:.2f} m below the fingertips at the grasp")  # fmt: skip
-    return estimate(height, sigma, residual_px, None)
+    return dataclasses.replace(estimate(height, sigma, residual_px, None), method="object")
 
 
 @dataclass(frozen=True)
@@ -523,6 +533,25 @@ def precise_enough(camera: CameraCalibration) -> bool:
     return camera.extra.get("verified") is not False and not camera.extra.get("accepted_by_hand")
 
 
+def grasp_geometry(episode: Episode, plan: ReplayPlan) -> tuple[np.ndarray, float]:
+    """The tcp's pose (world, ``(4, 4)``) at the grasp and the lowest fingertip point's height then (metres)."""
+    if plan.events.t_grasp is None:
+        raise ValueError(f"{episode.episode_id}: no grasp, so no table under it")
+    scene = Scene(SceneConfig(episode.robot_type, table_height_m=-10.0))
+    try:
+        qpos = plan.tracked.qpos[plan.events.t_grasp]
+        data = mujoco.MjData(scene.model)
+        data.qpos[:] = scene.data.qpos
+        data.qpos[scene.arm_qpos_adr] = qpos
+        mujoco.mj_kinematics(scene.model, data)
+        pose = np.eye(4)
+        pose[:3, :3] = data.site_xmat[scene.tcp_site_id].reshape(3, 3)
+        pose[:3, 3] = data.site_xpos[scene.tcp_site_id]
+        return pose, fingertip_bottom_z(scene, qpos)
+    finally:
+        scene.close()
+
+
 def episode_table(
     episode: Episode,
     real: dict[str, np.ndarray],
@@ -532,8 +561,14 @@ def episode_table(
     cache_dir: Path | None = None,
     config: TableFitConfig | None = None,
     pixels: str | None = None,
+    stereo_config: StereoTableConfig | None = None,
 ) -> TableEstimate:
-    """The table height of an episode from its video (:func:`fit_table_height`), from the cache or fitted.
+    """The table height of an episode from its video, from the cache or measured.
+
+    With two or more cameras precise enough to triangulate with (:func:`precise_enough`), the table itself
+    is measured first (:func:`~rebot_lerobot.calibrate.table_stereo.stereo_table_height`: thousands of
+    pixels, precise at small frames); where that finds none, the object seen resting and carried
+    (:func:`fit_table_height`), for the robots of :data:`VIDEO_TABLE_ROBOTS`.
 
     Args:
         episode: The source episode (with a grasp).
@@ -542,32 +577,31 @@ def episode_table(
         cameras: Camera -> registered calibration at the frames' size.
         plan: The episode's replay plan (tracked joints, grasp and release).
         cache_dir: Cache folder (``ROOT/<episode>/<hash>.json``), or None.
-        config: Thresholds.
+        config: Thresholds of the object's fit.
         pixels: :func:`~rebot_lerobot.paths.pixels_key` of ``real`` and ``backgrounds`` in ``cameras``, when the
             caller has it.
+        stereo_config: Options of the plane sweep.
     """
     config = config or TableFitConfig()
-    if episode.robot_type not in VIDEO_TABLE_ROBOTS:
-        reason = f"the table is not measured from the video for {episode.robot_type} (VIDEO_TABLE_ROBOTS)"
+    stereo_config = stereo_config or StereoTableConfig()
+    # Triangulation needs each camera to a fraction of a centimetre: a camera 2 cm off moves the point with
+    # it, and a fit through two such cameras can still agree with itself (lab Panda: 18-20 mm low).
+    precise = {name: c for name, c in cameras.items() if precise_enough(c)}
+    by_object = episode.robot_type in VIDEO_TABLE_ROBOTS
+    if len(precise) < 2 and not by_object:
+        reason = (f"the table is not measured from the object for {episode.robot_type} (VIDEO_TABLE_ROBOTS), "
+                  f"nor by a plane sweep ({len(precise)} camera(s) precise enough; needs 2)")  # fmt: skip
         logger.info("%s: table height from the fingertips (%s)", episode.episode_id, reason)
         return TableEstimate(None, float("nan"), float("nan"), 0, 0, float("nan"), reason)
     path = None
     if cache_dir is not None:
-        path = _cache_path(cache_dir, episode, pixels or pixels_key(real, backgrounds, cameras), cameras, plan, config)
+        key = pixels or pixels_key(real, backgrounds, cameras)
+        path = _cache_path(cache_dir, episode, key, cameras, plan, config, stereo_config)
         cached = read_cached(path, TableEstimate.from_json)
         if cached is not None:
             return cached
-    # Triangulation needs each camera to a fraction of a centimetre: a camera 2 cm off moves the point with
-    # it, and a fit through two such cameras can still agree with itself (lab Panda: 18-20 mm low).
-    precise = {name: c for name, c in cameras.items() if precise_enough(c)}
-    if not precise:
-        reason = "no camera registered precisely enough to triangulate (not verified, or accepted by hand)"
-        table = TableEstimate(None, float("nan"), float("nan"), 0, 0, float("nan"), reason)
-    else:
-        with stage("table fit"):
-            views, grasp_pose, fingertip_z = object_views(episode, real, backgrounds, precise, plan,
-                                                          config.skip_after_grasp, config.search_radius_m)  # fmt: skip
-            table = fit_table_height(views, grasp_pose, fingertip_z, config)
+    with stage("table fit"):
+        table = _measure(episode, real, backgrounds, precise, plan, config, stereo_config, by_object)
     if table.table_height_m is None:
         logger.info("%s: table height from the fingertips (%s)", episode.episode_id, table.reason)
     if path is not None:
@@ -575,15 +609,50 @@ def episode_table(
     return table
 
 
+def _measure(
+    episode: Episode,
+    real: dict[str, np.ndarray],
+    backgrounds: dict[str, np.ndarray],
+    precise: dict[str, CameraCalibration],
+    plan: ReplayPlan,
+    config: TableFitConfig,
+    stereo_config: StereoTableConfig,
+    by_object: bool,
+) -> TableEstimate:
+    """The plane sweep where two cameras are precise, then the object's fit where the robot allows it."""
+    refusals = []
+    if len(precise) >= 2:
+        grasp_pose, fingertip_z = grasp_geometry(episode, plan)
+        swept = stereo_table_height({n: backgrounds[n] for n in precise}, precise, grasp_pose[:3, 3], fingertip_z,
+                                    stereo_config)  # fmt: skip
+        if swept.table_height_m is not None:
+            return TableEstimate(swept.table_height_m, swept.sigma_m, float("nan"), 0, 0, fingertip_z, None,
+                                 "stereo", swept.votes)  # fmt: skip
+        refusals.append(f"plane sweep: {swept.reason}")
+    if not by_object:
+        refusals.append(f"the object is not used for {episode.robot_type} (VIDEO_TABLE_ROBOTS)")
+        return TableEstimate(None, float("nan"), float("nan"), 0, 0, float("nan"), "; ".join(refusals))
+    if not precise:
+        reason = "no camera registered precisely enough to triangulate (not verified, or accepted by hand)"
+        return TableEstimate(None, float("nan"), float("nan"), 0, 0, float("nan"), reason)
+    views, grasp_pose, fingertip_z = object_views(episode, real, backgrounds, precise, plan, config.skip_after_grasp,
+                                                  config.search_radius_m)  # fmt: skip
+    table = fit_table_height(views, grasp_pose, fingertip_z, config)
+    if table.reason is not None and refusals:
+        table = dataclasses.replace(table, reason="; ".join([*refusals, f"object: {table.reason}"]))
+    return table
+
+
 def _cache_path(
     root: Path, episode: Episode, pixels: str, cameras: dict[str, CameraCalibration], plan: ReplayPlan,
-    config: TableFitConfig,
+    config: TableFitConfig, stereo_config: StereoTableConfig,
 ) -> Path:  # fmt: skip
     meta = {
         "version": CACHE_VERSION,
         "cameras": {n: c.to_json() for n, c in sorted(cameras.items())},
         "events": [plan.events.t_grasp, plan.events.t_release],
         "config": dataclasses.asdict(config),
+        "stereo": dataclasses.asdict(stereo_config),
         "pixels": pixels,  # the frames and backgrounds the fit reads
     }
     key = content_key(meta, [plan.tracked.qpos, episode.gripper])
