@@ -190,8 +190,8 @@ def _pair_scores(
         pixel = start + s[..., None] * along
         with np.errstate(divide="ignore", invalid="ignore"):
             uv = pixel[..., :2] / pixel[..., 2:3]
-        inside = region & (s > 0) & ((pixel[..., 2] > 0) & (uv[..., 0] >= 0) & (uv[..., 1] >= 0)
-                   & (uv[..., 0] <= camera_b.width - 1) & (uv[..., 1] <= camera_b.height - 1))  # fmt: skip
+        inside = (region & (s > 0) & (pixel[..., 2] > 0) & (uv[..., 0] >= 0) & (uv[..., 1] >= 0)
+                  & (uv[..., 0] <= camera_b.width - 1) & (uv[..., 1] <= camera_b.height - 1))  # fmt: skip
         maps = np.where(inside[..., None], uv, -1.0).astype(np.float32)
         warped = cv2.remap(grey_b, maps[..., 0], maps[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
         zncc, variance = _masked_zncc(grey_a, warped, inside, config.window_px)
