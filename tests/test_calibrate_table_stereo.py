@@ -70,6 +70,11 @@ def test_a_plain_table_one_camera_or_an_unverified_one_gives_no_height(lab) -> N
     plain = {n: np.clip(128 + rng.normal(0, 1, b.shape), 0, 255).astype(np.uint8) for n, b in background.items()}
     flat = stereo_table_height(plain, layout.cameras, grasp_pose[:3, 3], fingertip_z)
     assert flat.table_height_m is None and "textured table blocks" in flat.reason
+    # Through episode_table: the sweep's refusal is said, and this robot's object is not used after it
+    plain_frames = {n: b[None] for n, b in plain.items()}
+    kept = episode_table(episode, plain_frames, plain_frames, layout.cameras, plan)
+    assert kept.table_height_m is None and kept.votes < 8 and kept.fingertip_z_m == pytest.approx(fingertip_z)
+    assert "plane sweep: " in kept.reason and "(VIDEO_TABLE_ROBOTS)" in kept.reason
     (name, *_) = layout.cameras
     one = stereo_table_height(background, {name: layout.cameras[name]}, grasp_pose[:3, 3], fingertip_z)
     assert one.table_height_m is None and "two cameras" in one.reason
@@ -79,8 +84,8 @@ def test_a_plain_table_one_camera_or_an_unverified_one_gives_no_height(lab) -> N
     # A camera whose registration is not verified is not swept with, and this robot's object is not used
     frames = {n: b[None] for n, b in background.items()}
     unverified = {**layout.cameras, name: dataclasses.replace(layout.cameras[name], extra={"verified": False})}
-    kept = episode_table(episode, frames, frames, unverified, plan)
-    assert kept.table_height_m is None and "plane sweep (1 camera(s)" in kept.reason
+    one_precise = episode_table(episode, frames, frames, unverified, plan)
+    assert one_precise.table_height_m is None and "plane sweep (1 camera(s)" in one_precise.reason
 
 
 def test_images_and_config_are_checked(lab) -> None:

@@ -620,7 +620,7 @@ def _measure(
     by_object: bool,
 ) -> TableEstimate:
     """The plane sweep where two cameras are precise, then the object's fit where the robot allows it."""
-    refusals = []
+    refusals, votes, fingertip_z = [], 0, float("nan")
     if len(precise) >= 2:
         grasp_pose, fingertip_z = grasp_geometry(episode, plan)
         swept = stereo_table_height({n: backgrounds[n] for n in precise}, precise, grasp_pose[:3, 3], fingertip_z,
@@ -629,17 +629,19 @@ def _measure(
             return TableEstimate(swept.table_height_m, swept.sigma_m, float("nan"), 0, 0, fingertip_z, None,
                                  "stereo", swept.votes)  # fmt: skip
         refusals.append(f"plane sweep: {swept.reason}")
+        votes = swept.votes
     if not by_object:
         refusals.append(f"the object is not used for {episode.robot_type} (VIDEO_TABLE_ROBOTS)")
-        return TableEstimate(None, float("nan"), float("nan"), 0, 0, float("nan"), "; ".join(refusals))
+        return TableEstimate(None, float("nan"), float("nan"), 0, 0, fingertip_z, "; ".join(refusals), None, votes)
     if not precise:
         reason = "no camera registered precisely enough to triangulate (not verified, or accepted by hand)"
         return TableEstimate(None, float("nan"), float("nan"), 0, 0, float("nan"), reason)
     views, grasp_pose, fingertip_z = object_views(episode, real, backgrounds, precise, plan, config.skip_after_grasp,
                                                   config.search_radius_m)  # fmt: skip
     table = fit_table_height(views, grasp_pose, fingertip_z, config)
-    if table.reason is not None and refusals:
-        table = dataclasses.replace(table, reason="; ".join([*refusals, f"object: {table.reason}"]))
+    if refusals:
+        reason = None if table.reason is None else "; ".join([*refusals, f"object: {table.reason}"])
+        table = dataclasses.replace(table, reason=reason, votes=votes)
     return table
 
 
