@@ -22,9 +22,9 @@ with votes that still agree, so only cameras that :func:`~rebot_lerobot.calibrat
 accepts are passed.
 
 Measured (README, "Replay in the digital twin"): the lab Panda's four fidelity episodes (scenes 0-1, two
-cameras at 320x192, the table at z = 0), with the TRUE cameras and robot-free renders: 0.0 mm; with the
-registered cameras (0.2-0.6 cm, 0.12-0.49 degrees off) and the inpainted backgrounds: -0.5 to -1.0 mm, where
-the fingertip rule is 17.6 mm high.
+cameras at 320x192, the table at z = 0), with the TRUE cameras and robot-free renders: 0.03-0.05 mm; with the
+registered cameras (0.2-0.6 cm, 0.12-0.49 degrees off) and the inpainted backgrounds: -0.4 to -1.0 mm (seed 0;
+seed 1: -0.1 to +0.8 mm), where the fingertip rule is 17.6 mm high.
 """
 
 from __future__ import annotations
