@@ -445,13 +445,7 @@ def object_views(
     data = mujoco.MjData(scene.model)
 
     def tcp_pose(arm_qpos: np.ndarray) -> np.ndarray:
-        data.qpos[:] = scene.data.qpos
-        data.qpos[scene.arm_qpos_adr] = arm_qpos
-        mujoco.mj_kinematics(scene.model, data)
-        pose = np.eye(4)
-        pose[:3, :3] = data.site_xmat[scene.tcp_site_id].reshape(3, 3)
-        pose[:3, 3] = data.site_xpos[scene.tcp_site_id]
-        return pose
+        return _tcp_pose(scene, data, arm_qpos)
 
     try:
         grasp_pose = tcp_pose(qpos[t_grasp])
@@ -540,16 +534,20 @@ def grasp_geometry(episode: Episode, plan: ReplayPlan) -> tuple[np.ndarray, floa
     scene = Scene(SceneConfig(episode.robot_type, table_height_m=-10.0))
     try:
         qpos = plan.tracked.qpos[plan.events.t_grasp]
-        data = mujoco.MjData(scene.model)
-        data.qpos[:] = scene.data.qpos
-        data.qpos[scene.arm_qpos_adr] = qpos
-        mujoco.mj_kinematics(scene.model, data)
-        pose = np.eye(4)
-        pose[:3, :3] = data.site_xmat[scene.tcp_site_id].reshape(3, 3)
-        pose[:3, 3] = data.site_xpos[scene.tcp_site_id]
-        return pose, fingertip_bottom_z(scene, qpos)
+        return _tcp_pose(scene, mujoco.MjData(scene.model), qpos), fingertip_bottom_z(scene, qpos)
     finally:
         scene.close()
+
+
+def _tcp_pose(scene: Scene, data: mujoco.MjData, arm_qpos: np.ndarray) -> np.ndarray:
+    """``(4, 4)`` the tcp's pose (world) with the arm at ``arm_qpos`` (kinematics only, in ``data``)."""
+    data.qpos[:] = scene.data.qpos
+    data.qpos[scene.arm_qpos_adr] = arm_qpos
+    mujoco.mj_kinematics(scene.model, data)
+    pose = np.eye(4)
+    pose[:3, :3] = data.site_xmat[scene.tcp_site_id].reshape(3, 3)
+    pose[:3, 3] = data.site_xpos[scene.tcp_site_id]
+    return pose
 
 
 def episode_table(
