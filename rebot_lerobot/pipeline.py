@@ -14,8 +14,7 @@ so runs shard by episode across processes or a cluster), :func:`process_episode`
 3. computes the real background once per camera (``background.episode``; cached on disk, shared by
    every variant), measures the table's height from the table seen by two cameras or the real object seen
    resting and carried where the video shows it (``calibrate.table``; cached; else the plan's fingertip rule
-   stays), and fits the scene's
-   key light to the real robot's shadow (``synth.lighting``; cached);
+   stays), and fits the scene's key light to the real robot's shadow (``synth.lighting``; cached);
 4. for each of K variants (object, container, seed): replay -> validate -> composite every camera
    from the same sim state -> rewrite the instruction (``synth.variant``) -> write the episode
    (``sinks.lerobot``; real actions and state).
