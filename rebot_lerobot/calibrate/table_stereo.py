@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from rebot_lerobot.calibrate.framewise import evenly_spaced
 from rebot_lerobot.camera import CameraCalibration
 
 
@@ -101,14 +102,12 @@ class StereoTable:
         table_height_m: Table top height (world, metres), or None.
         sigma_m: Its standard error (metres; NaN with fewer than ``min_votes`` votes).
         votes: Blocks that voted, over all camera pairs.
-        score: Median best ZNCC of the voting blocks (NaN without votes).
         reason: Why there is no height (None when there is).
     """
 
     table_height_m: float | None
     sigma_m: float
     votes: int
-    score: float
     reason: str | None
 
 
@@ -118,7 +117,7 @@ def static_image(backgrounds: np.ndarray, frames: int) -> np.ndarray:
     backgrounds = np.asarray(backgrounds)
     if backgrounds.ndim == 3:
         return backgrounds
-    picks = np.unique(np.linspace(0, len(backgrounds) - 1, min(frames, len(backgrounds))).round().astype(int))
+    picks = evenly_spaced(np.arange(len(backgrounds)), frames)
     return np.median(backgrounds[picks], axis=0).round().astype(np.uint8)
 
 
@@ -141,16 +140,16 @@ def _masked_zncc(a: np.ndarray, b: np.ndarray, valid: np.ndarray, window: int) -
 
 
 def _pair_scores(
-    image_a: np.ndarray,
-    image_b: np.ndarray,
+    grey_a: np.ndarray,
+    grey_b: np.ndarray,
     camera_a: CameraCalibration,
     camera_b: CameraCalibration,
     heights_m: np.ndarray,
     centre_m: np.ndarray,
     config: StereoTableConfig,
 ) -> np.ndarray:
-    """``(n_heights, n_blocks)`` mean ZNCC of each block of camera a's image (NaN at the heights where a block
-    has too few counted pixels), camera b's image warped into a through the plane at each height.
+    """``(n_heights, n_blocks)`` mean ZNCC of each block of camera a's grey image (float32; NaN at the heights
+    where a block has too few counted pixels), camera b's warped into a through the plane at each height.
 
     The pixels scored are those whose ray meets the horizontal plane through ``centre_m`` (the grasp) within
     ``radius_m`` of it: one set for every height, so a block's scores compare like with like."""
@@ -181,8 +180,7 @@ def _pair_scores(
     # b's homogeneous pixel of the plane point along each ray: start + s * along, s the distance parameter
     start = camera_b.K @ (T_b[:3, :3] @ origin + T_b[:3, 3])
     along = rays @ (camera_b.K @ T_b[:3, :3]).T
-    grey_a = cv2.cvtColor(image_a, cv2.COLOR_RGB2GRAY).astype(np.float32)[y0:y1, x0:x1]
-    grey_b = cv2.cvtColor(image_b, cv2.COLOR_RGB2GRAY).astype(np.float32)
+    grey_a = grey_a[y0:y1, x0:x1]
     min_variance = config.min_texture_levels**2
     scores = np.full((len(heights_m), rows * cols), np.nan)
     for i, height in enumerate(heights_m):
@@ -203,13 +201,13 @@ def _pair_scores(
     return scores
 
 
-def _votes(scores: np.ndarray, heights_m: np.ndarray, config: StereoTableConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Each block's best height (parabola-refined) and its score, for the blocks whose best lies inside the
+def _votes(scores: np.ndarray, heights_m: np.ndarray, config: StereoTableConfig) -> np.ndarray:
+    """Each block's best height (parabola-refined), for the blocks whose best lies inside the
     sweep, reaches ``min_block_score`` and stands ``min_peak_margin`` above every other local maximum more
     than ``distinct_m`` from it (a periodic texture's side lobes: such a block could vote for either)."""
     scores = scores[:, np.isfinite(scores).mean(axis=0) >= 0.5]
     if scores.size == 0:
-        return np.zeros(0), np.zeros(0)
+        return np.zeros(0)
     scores = np.where(np.isfinite(scores), scores, -np.inf)
     columns = np.arange(scores.shape[1])
     best = scores.argmax(axis=0)
@@ -229,7 +227,7 @@ def _votes(scores: np.ndarray, heights_m: np.ndarray, config: StereoTableConfig)
     with np.errstate(divide="ignore", invalid="ignore"):
         shift = np.where(curvature < 0, 0.5 * (left - right) / curvature, 0.0)
     step = heights_m[1] - heights_m[0]
-    return heights_m[best] + np.clip(shift, -0.5, 0.5) * step, peak
+    return heights_m[best] + np.clip(shift, -0.5, 0.5) * step
 
 
 def stereo_table_height(
@@ -258,44 +256,38 @@ def stereo_table_height(
         if image.shape != (cameras[name].height, cameras[name].width, 3):
             raise ValueError(f"{name}: background {image.shape[:2]} is not the camera's "
                              f"{cameras[name].height}x{cameras[name].width}")  # fmt: skip
-        images[name] = image
+        images[name] = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY).astype(np.float32)
     low = fingertip_z_m - config.below_fingertips_m
     top = fingertip_z_m + max(config.sweep_above_m, config.above_fingertips_m + config.step_m)
     grasp = np.asarray(grasp_point_m, dtype=np.float64)
 
-    def sweep(heights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        votes, peaks = [], []
-        for a in names:
-            for b in names:
-                if a != b:
-                    pair = _pair_scores(images[a], images[b], cameras[a], cameras[b], heights, grasp, config)
-                    found, peak = _votes(pair, heights, config)
-                    votes.append(found)
-                    peaks.append(peak)
-        return np.concatenate(votes), np.concatenate(peaks)
+    def sweep(heights: np.ndarray) -> np.ndarray:
+        """Every ordered camera pair's votes."""
+        votes = []
+        for a, b in ((a, b) for a in names for b in names if a != b):
+            scores = _pair_scores(images[a], images[b], cameras[a], cameras[b], heights, grasp, config)
+            votes.append(_votes(scores, heights, config))
+        return np.concatenate(votes)
 
     # Coarse to fine: every block votes over the whole range at COARSE steps, then again at step_m within
     # a few coarse steps of their median (about a third of the work of one fine sweep).
     coarse_step = COARSE * config.step_m
-    vote, peak = sweep(np.arange(low, top + 0.5 * coarse_step, coarse_step))
-    refused = _refusal(vote, coarse_step, config)
-    if refused is None:
+    vote = sweep(np.arange(low, top + 0.5 * coarse_step, coarse_step))
+    sigma, reason = _spread(vote, coarse_step, config)
+    if reason is None:
         middle = float(np.median(vote))
         fine = np.arange(max(low, middle - 4 * coarse_step), min(top, middle + 4 * coarse_step) + 0.5 * config.step_m,
                          config.step_m)  # fmt: skip
-        vote, peak = sweep(fine)
-        refused = _refusal(vote, config.step_m, config)
-    score = float(np.median(peak)) if len(peak) else float("nan")
-    if refused is not None:
-        sigma, reason = refused
-        return StereoTable(None, sigma, len(vote), score, reason)
+        vote = sweep(fine)
+        sigma, reason = _spread(vote, config.step_m, config)
+    if reason is not None:
+        return StereoTable(None, sigma, len(vote), reason)
     height = float(np.median(vote))
-    sigma = _sigma(vote, config.step_m)
     if height > fingertip_z_m + config.above_fingertips_m:
         reason = (f"{height:.3f} m is above the fingertips at the grasp ({fingertip_z_m:.3f} m): "
                   "the plane found is not the table under the grasp")  # fmt: skip
-        return StereoTable(None, sigma, len(vote), score, reason)
-    return StereoTable(height, sigma, len(vote), score, None)
+        return StereoTable(None, sigma, len(vote), reason)
+    return StereoTable(height, sigma, len(vote), None)
 
 
 COARSE = 4
@@ -309,8 +301,8 @@ def _sigma(votes: np.ndarray, step_m: float) -> float:
     return max(spread, step_m / np.sqrt(12)) / float(np.sqrt(len(votes)))
 
 
-def _refusal(votes: np.ndarray, step_m: float, config: StereoTableConfig) -> tuple[float, str] | None:
-    """``(sigma, reason)`` where the votes are too few or disagree, else None."""
+def _spread(votes: np.ndarray, step_m: float, config: StereoTableConfig) -> tuple[float, str | None]:
+    """The votes' standard error (NaN with too few), and why they are refused (None where they are not)."""
     if len(votes) < config.min_votes:
         return float("nan"), (f"{len(votes)} textured table blocks agree with a height (needs {config.min_votes}): "
                               "the table near the grasp is plain or hidden")  # fmt: skip
@@ -318,4 +310,4 @@ def _refusal(votes: np.ndarray, step_m: float, config: StereoTableConfig) -> tup
     if sigma > config.max_sigma_m:
         return sigma, (f"the blocks disagree: height uncertain to {sigma * 1000:.1f} mm "
                        f"(> {config.max_sigma_m * 1000:.1f} mm)")  # fmt: skip
-    return None
+    return sigma, None
