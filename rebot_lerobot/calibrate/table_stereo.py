@@ -249,7 +249,7 @@ def stereo_table_height(
     config = config or StereoTableConfig()
     names = sorted(cameras)
     if len(names) < 2:
-        return StereoTable(None, float("nan"), 0, float("nan"), f"needs two cameras, got {len(names)}")
+        return StereoTable(None, float("nan"), 0, f"needs two cameras, got {len(names)}")
     images = {}
     for name in names:
         image = static_image(backgrounds[name], config.median_frames)
